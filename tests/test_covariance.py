@@ -8,8 +8,10 @@ from conftest import ref_cov
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from wiggle import covariance
 from wiggle.covariance import (
     COMPONENTS,
+    BlockCovariance,
     StreamingCovariance,
     to_components,
     to_matrices,
@@ -155,3 +157,29 @@ def test_hypothesis_batch_and_streaming_match_np_cov(window, extra, seed, offset
     tol = 1e-9 * scale**2 + 1e-12 * scale**2
     assert np.max(np.abs(b - want)) <= max(1e-9 * np.max(np.abs(want)), tol)
     assert np.max(np.abs(s - want)) <= max(1e-9 * np.max(np.abs(want)), tol)
+
+
+@pytest.mark.parametrize(
+    "window,n", [(5, 5 * 40), (5, 5 * 40 + 3), (100, 100 * 35 + 1), (3, 3 * 50 + 2)]
+)
+def test_lockstep_sums_match_np_cov_and_cumsum_bit_for_bit(window, n, monkeypatch):
+    """Running sums across blocks in lock-step: the same additions as np.cumsum per block."""
+    rng = np.random.default_rng(n)
+    p = np.array([0.9, -0.4, 0.2]) + rng.normal(scale=[3e-3, 1e-3, 2e-3], size=(n, 3))
+    monkeypatch.setattr(covariance, "LOCKSTEP_MIN_BLOCKS", 1)
+    lockstep = windowed_covariance(p, window)
+    monkeypatch.setattr(covariance, "LOCKSTEP_MIN_BLOCKS", 10**9)
+    per_block = windowed_covariance(p, window)
+    np.testing.assert_array_equal(lockstep, per_block)
+    want = ref_cov(p, window)[window - 1 :]
+    assert rel_err(to_matrices(lockstep[window - 1 :]), want) < 1e-9
+
+
+def test_block_covariance_refuses_a_segment_longer_than_its_buffers():
+    bc = BlockCovariance(10, 50)
+    p = np.zeros((61, 3))
+    with pytest.raises(ValueError, match="at most 50 rows"):
+        bc(p, np.empty((6, 51)))
+    with pytest.raises(ValueError):
+        bc(p[:10], np.empty((6, 0)))  # no window ends after the first block
+    np.testing.assert_array_equal(bc(p[:60], np.empty((6, 50))), 0.0)

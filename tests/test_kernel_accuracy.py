@@ -14,8 +14,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
+from wiggle import covariance
 from wiggle.covariance import windowed_covariance
-from wiggle.method import stiffness_batch
+from wiggle.method import PIECE_ROWS, stiffness_batch
 from wiggle.params import MethodParams
 
 M = MethodParams()
@@ -89,9 +90,9 @@ KINDS = [
 ]
 
 
-def check(p: np.ndarray, threads: int) -> None:
+def check(p: np.ndarray, threads: int, piece_rows: int = PIECE_ROWS) -> None:
     cov_ref, k_ref, axes_ref = reference(p, L)
-    b = stiffness_batch(p, L, M, threads=threads)
+    b = stiffness_batch(p, L, M, threads=threads, piece_rows=piece_rows)
     v = b.valid
     assert np.array_equal(v, ~np.isnan(cov_ref[:, 0, 0]))
     assert np.abs(b.stiffness[v] - k_ref[v]).max() <= REL * M.k_max_n_per_m
@@ -111,23 +112,33 @@ def check(p: np.ndarray, threads: int) -> None:
     assert (np.abs(c6 - ref6) / scale).max() <= REL
 
 
-@pytest.mark.parametrize("threads", [1, 2])
+@pytest.mark.parametrize("path", ["one piece", "threaded pieces, lock-step sums"])
 @pytest.mark.parametrize("kind", KINDS)
-def test_kernel_within_1e9_of_two_pass_reference(kind, threads):
+def test_kernel_within_1e9_of_two_pass_reference(kind, path, monkeypatch):
     p = family(kind)
-    if threads == 2:
-        p = np.concatenate([p] * 3)  # long enough to be split
-    check(p, threads)
+    if path == "one piece":
+        check(p, threads=1)
+    else:
+        # Pieces of 2 windows over 2 threads, and the lock-step running sums on every piece
+        # (by default they only run on pieces of many blocks, as on long sessions).
+        monkeypatch.setattr(covariance, "LOCKSTEP_MIN_BLOCKS", 2)
+        check(np.concatenate([p] * 3), threads=2, piece_rows=2 * L)
 
 
-def test_threads_split_gives_the_same_rows():
-    p = family("random", n=3 * L * 7 + 13)
+def test_pieces_threads_and_sums_do_not_change_a_bit(monkeypatch):
+    """The rows are the same bit for bit however the work is cut up."""
+    p = family("offset-large-wiggle", n=23 * L + 13)
     one = stiffness_batch(p, L, M, threads=1)
-    for threads in (2, 3, 5):
-        many = stiffness_batch(p, L, M, threads=threads)
-        np.testing.assert_array_equal(one.stiffness, many.stiffness)
-        np.testing.assert_array_equal(one.frame, many.frame)
-        np.testing.assert_array_equal(one.valid, many.valid)
+    for lockstep in (2, 10**9):
+        monkeypatch.setattr(covariance, "LOCKSTEP_MIN_BLOCKS", lockstep)
+        for threads, piece_rows in [(1, 3 * L), (2, L), (3, 4 * L + 7), (5, 2 * L), (2, 10**6)]:
+            many = stiffness_batch(p, L, M, threads=threads, piece_rows=piece_rows)
+            for name in ("stiffness", "axes", "frame", "gains", "valid"):
+                np.testing.assert_array_equal(
+                    getattr(one, name),
+                    getattr(many, name),
+                    err_msg=f"{name} {threads} {piece_rows}",
+                )
 
 
 @settings(max_examples=40, deadline=None)

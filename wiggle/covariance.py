@@ -48,7 +48,7 @@ def _moments(q: np.ndarray) -> np.ndarray:
 
 
 #: Samples per internal group of blocks: keeps the working arrays in cache.
-GROUP_SAMPLES = 1 << 15
+GROUP_SAMPLES = 1 << 13
 
 
 def windowed_covariance(p: np.ndarray, window: int) -> np.ndarray:
@@ -70,8 +70,8 @@ def windowed_covariance(p: np.ndarray, window: int) -> np.ndarray:
     The block scheme in the module docstring keeps it accurate for offsets far larger than
     the wiggle and for sessions of any length. Indices are global: computing a chunk that
     starts at a multiple of ``L`` with the ``L`` samples before it prepended gives the same
-    rows as the whole array. Internally the blocks are processed in cache-sized groups, one
-    component per contiguous array, with the same operations in the same order as
+    rows as the whole array. Internally the blocks are processed in cache-sized groups by
+    :class:`BlockCovariance`, with the same operations in the same order as
     :class:`StreamingCovariance`.
     """
     p = np.asarray(p, dtype=np.float64)
@@ -81,57 +81,172 @@ def windowed_covariance(p: np.ndarray, window: int) -> np.ndarray:
         return np.full((n, 6), np.nan)
     out = np.empty((n, 6))  # every row is written below: no fill pass over the whole array
     out[: L - 1] = np.nan
-    n_blocks = -(-n // L)
-    n_tail = np.arange(L - 1, -1, -1, dtype=np.float64)  # samples in the tail, by j
-    out[L - 1] = _block_zero_window(p[:L])
-    group = max(1, GROUP_SAMPLES // L)
-    for g0 in range(1, n_blocks, group):
-        b_lo, b_hi = g0 - 1, min(g0 + group, n_blocks)  # blocks b_lo .. b_hi-1; windows end in g0..
-        lo, hi = b_lo * L, min(b_hi * L, n)
-        nb = b_hi - b_lo
-        x = np.empty((3, nb * L))
-        x[:, : hi - lo] = p[lo:hi].T
-        x[:, hi - lo :] = p[hi - 1][:, None]  # pad the last block with its last sample
-        x = x.reshape(3, nb, L)
-        ref = x[:, :, 0].copy()  # r_b, each block's first sample
-        x -= ref[:, :, None]  # q, centred per block
-        mom = np.empty((9, nb, L))
-        mom[:3] = x
-        for k, (i, jj) in enumerate(((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))):
-            np.multiply(x[i], x[jj], out=mom[3 + k])
-        heads = np.cumsum(mom, axis=2)
-        head = heads[:, 1:]
-        tail = _tails(heads[:, :-1])
-        d = (ref[:, :-1] - ref[:, 1:])[:, :, None]  # r_{b-1} - r_b
-        cov = _combine_soa(head, tail, n_tail, d, L)
-        rows = out[g0 * L : hi]
-        rows[:] = cov.reshape(6, -1)[:, : hi - g0 * L].T
+    out[L - 1] = first_window_covariance(p[:L])
+    step = max(1, GROUP_SAMPLES // L) * L
+    groups = BlockCovariance(L, min(step, n))
+    rows = np.empty((6, min(step, n)))
+    for lo in range(L, n, step):
+        hi = min(lo + step, n)
+        groups(p[lo - L : hi], rows[:, : hi - lo])
+        out[lo:hi] = rows[:, : hi - lo].T
     return out
 
 
-def _tails(heads: np.ndarray) -> np.ndarray:
-    """Tail sums ``tail[..., j] = sum_{k > j} mom[..., k]`` of blocks from their head sums.
+#: Fewest blocks per call for which the running sums are taken across blocks in lock-step
+#: (one vectorised add per sample index) rather than along each block by ``np.cumsum``.
+LOCKSTEP_MIN_BLOCKS = 32
 
-    ``total - head[j]``: one subtraction instead of a second, reversed running sum. Both are
-    sums over the same block, centred on its first sample, so the difference loses nothing
-    that matters against the window's own sums.
+
+class BlockCovariance:
+    """Covariances of the windows ending in a group of blocks, component-major (the batch path).
+
+    Holds its scratch arrays, so that calls allocate nothing: a fresh array of this size is
+    a fresh mapping from the kernel, and its page faults would cost more than the
+    arithmetic. One instance per thread.
+
+    Parameters
+    ----------
+    window : L, the number of samples in a window.
+    max_rows : the most windows one call computes (``M - L`` below).
+
+    Notes
+    -----
+    The head sums are running sums along each block, a chain of dependent additions that
+    ``np.cumsum`` walks one block at a time at the adder's latency. When a call spans many
+    blocks they are instead laid out sample-index-major, ``(L, 9, blocks)``, and summed in
+    lock-step: one vectorised add per sample index over all blocks and moments. The
+    additions, and so the results, are the same bit for bit.
     """
-    tail = heads[..., -1:] - heads
-    tail[..., -1] = 0.0  # exactly: the last sample's tail is empty
-    return tail
+
+    def __init__(self, window: int, max_rows: int) -> None:
+        L = window
+        nb = -(-max_rows // L) + 1  # blocks of the longest segment
+        self.window = L
+        self.max_rows = max_rows
+        self._x = np.empty(3 * nb * L)
+        self._mom = np.empty(9 * nb * L)
+        self._lockstep = np.empty(9 * nb * L)
+        self._tail = np.empty((9, nb - 1, L))
+        self._d = np.empty((3, nb - 1, L))
+        self._u = np.empty((3, nb - 1, L))
+        self._mean = np.empty((3, nb - 1, L))
+        self._t = np.empty((nb - 1, L))
+        self._cov = np.empty((6, nb - 1, L))
+        self._n_tail = np.arange(L - 1, -1, -1, dtype=np.float64)  # samples in the tail, by j
+
+    def __call__(self, seg: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """Covariances of the windows that end after the first block of ``seg``.
+
+        Parameters
+        ----------
+        seg : (M, 3) perturbations in m, ``L < M <= L + max_rows``, starting at a block
+            boundary (a multiple of L in the session's sample index), so its first L samples
+            are one whole block.
+        out : (6, M - L) array to write: ``out[:, r]`` is the window ending at ``seg[L + r]``,
+            components (xx, yy, zz, xy, xz, yz) in m^2.
+
+        Returns
+        -------
+        ``out``
+        """
+        L = self.window
+        m = seg.shape[0]
+        if not L < m <= L + self.max_rows:
+            raise ValueError(f"segment of {m} samples for window {L}, at most {self.max_rows} rows")
+        nb = -(-m // L)
+        if nb >= LOCKSTEP_MIN_BLOCKS:
+            heads, ref = self._heads_lockstep(seg, nb)
+        else:
+            heads, ref = self._heads_cumsum(seg, nb)
+        tail = self._tail[:, : nb - 1]
+        # Tail sums sum_{k > j} from the head sums: total - head[j], one subtraction instead of
+        # a second, reversed running sum. Both are sums over the same block, centred on its
+        # first sample, so the difference loses nothing that matters against the window's sums.
+        np.subtract(heads[:, :-1, -1:], heads[:, :-1], out=tail)
+        tail[..., -1] = 0.0  # exactly: the last sample's tail is empty
+        d = self._d[:, : nb - 1]
+        np.subtract(ref[:, :-1, None], ref[:, 1:, None], out=d)  # r_{b-1} - r_b, along j
+        whole = (nb - 1) * L == m - L
+        cov = out.reshape(6, nb - 1, L) if whole else self._cov[:, : nb - 1]
+        _combine_soa(
+            heads[:, 1:],
+            tail,
+            self._n_tail,
+            d,
+            L,
+            cov,
+            (self._u[:, : nb - 1], self._mean[:, : nb - 1], self._t[: nb - 1]),
+        )
+        if not whole:
+            out[:] = cov.reshape(6, -1)[:, : m - L]
+        return out
+
+    def _heads_cumsum(self, seg: np.ndarray, nb: int) -> tuple[np.ndarray, np.ndarray]:
+        """(9, nb, L) head sums and (3, nb) block references, block-major."""
+        L, m = self.window, seg.shape[0]
+        x = self._x[: 3 * nb * L].reshape(3, nb * L)
+        x[:, :m] = seg.T
+        x[:, m:] = seg[-1][:, None]  # pad the last block with its last sample
+        x = x.reshape(3, nb, L)
+        ref = x[:, :, 0].copy()  # r_b, each block's first sample
+        mom = self._mom[: 9 * nb * L].reshape(9, nb, L)
+        np.subtract(x, ref[:, :, None], out=mom[:3])  # q, centred per block
+        for k, (i, j) in enumerate(COMPONENTS):
+            np.multiply(mom[i], mom[j], out=mom[3 + k])
+        return np.cumsum(mom, axis=2, out=mom), ref
+
+    def _heads_lockstep(self, seg: np.ndarray, nb: int) -> tuple[np.ndarray, np.ndarray]:
+        """As :meth:`_heads_cumsum`, summed across blocks in lock-step (same additions)."""
+        L, m = self.window, seg.shape[0]
+        x = self._x[: 3 * nb * L].reshape(L, 3, nb)  # [j, component, block]
+        full = m // L
+        np.copyto(x[:, :, :full], seg[: full * L].reshape(full, L, 3).transpose(1, 2, 0))
+        if full < nb:
+            rest = m - full * L
+            x[:rest, :, full] = seg[full * L :]
+            x[rest:, :, full] = seg[-1]  # pad the last block with its last sample
+        ref = x[0].copy()  # r_b, each block's first sample, (3, nb)
+        mom = self._lockstep[: 9 * nb * L].reshape(L, 9, nb)
+        np.subtract(x, ref, out=mom[:, :3])  # q, centred per block
+        for k, (i, j) in enumerate(COMPONENTS):
+            np.multiply(mom[:, i], mom[:, j], out=mom[:, 3 + k])
+        for j in range(1, L):
+            np.add(mom[j - 1], mom[j], out=mom[j])
+        heads = self._mom[: 9 * nb * L].reshape(9, nb, L)
+        np.copyto(heads, mom.transpose(1, 2, 0))
+        return heads, ref
 
 
-def _block_zero_window(p0: np.ndarray) -> np.ndarray:
-    """The first complete window (block 0, no tail), by the same operations as the rest."""
+def first_window_covariance(p0: np.ndarray) -> np.ndarray:
+    """(6,) covariance of the first complete window (block 0, no tail), samples ``p0`` (L, 3) in m.
+
+    By the same operations as the rest, so it matches :class:`StreamingCovariance`.
+    """
     q = (p0 - p0[0]).T[:, None, :]
     mom = np.concatenate([q, q[_I] * q[_J]], axis=0)
     head = np.cumsum(mom, axis=2)[:, :, -1:]
     zero = np.zeros_like(head)
-    return _combine_soa(head, zero, np.zeros(1), np.zeros((3, 1, 1)), p0.shape[0]).reshape(6)
+    cov = np.empty((6, 1, 1))
+    scratch = (np.empty((3, 1, 1)), np.empty((3, 1, 1)), np.empty((1, 1)))
+    _combine_soa(head, zero, np.zeros(1), np.zeros((3, 1, 1)), p0.shape[0], cov, scratch)
+    return cov.reshape(6)
+
+
+def _tails(heads: np.ndarray) -> np.ndarray:
+    """Tail sums ``tail[..., j] = sum_{k > j} mom[..., k]`` from head sums (as BlockCovariance)."""
+    tail = heads[..., -1:] - heads
+    tail[..., -1] = 0.0
+    return tail
 
 
 def _combine_soa(
-    head: np.ndarray, tail: np.ndarray, n_tail: np.ndarray, d: np.ndarray, window: int
+    head: np.ndarray,
+    tail: np.ndarray,
+    n_tail: np.ndarray,
+    d: np.ndarray,
+    window: int,
+    cov: np.ndarray,
+    scratch: tuple[np.ndarray, np.ndarray, np.ndarray],
 ) -> np.ndarray:
     """Window covariances from head sums (reference r_b) and tail sums (reference r_{b-1}).
 
@@ -139,30 +254,36 @@ def _combine_soa(
     ----------
     head, tail : (9, B, M) first-moment sums (3) then second-moment sums (6, xx yy zz xy xz yz).
     n_tail : (M,) samples in each tail.
-    d : (3, B, 1) ``r_{b-1} - r_b``, which moves the tail sums onto the head's reference:
+    d : (3, B, M) or (3, B, 1) ``r_{b-1} - r_b``, which moves the tail sums onto the head's
+        reference:
         ``sum (q + d)(q + d)^T = sum q q^T + t1 d^T + d u^T`` with ``t1 = sum q`` and
         ``u = t1 + n d``.
     window : L.
+    cov : (6, B, M) array to write the covariance components into.
+    scratch : arrays of shapes (3, B, M), (3, B, M) and (B, M), overwritten.
 
     Returns
     -------
-    (6, B, M) covariance components.
+    ``cov``
     """
+    u, mean, t = scratch
     t1 = tail[:3]
     # The tail's first moments on the head's reference, u = t1 + n d; then
     # (d t1^T + t1 d^T + n d d^T)_ij = t1_i d_j + d_i u_j.
-    u = n_tail * d
+    np.multiply(n_tail, d, out=u)
     u += t1
-    mean = head[:3] + u
+    np.add(head[:3], u, out=mean)
     mean /= window
-    cov = np.empty((6, *head.shape[1:]))
     for k, (i, j) in enumerate(COMPONENTS):
         c = cov[k]
         np.add(head[3 + k], tail[3 + k], out=c)
-        c += t1[i] * d[j]
-        c += d[i] * u[j]
+        np.multiply(t1[i], d[j], out=t)
+        c += t
+        np.multiply(d[i], u[j], out=t)
+        c += t
         c /= window
-        c -= mean[i] * mean[j]
+        np.multiply(mean[i], mean[j], out=t)
+        c -= t
     return cov
 
 

@@ -63,12 +63,12 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["eigh3"]
+__all__ = ["CHUNK", "N_WORK_ROWS", "eigh3", "solve_components"]
 
 # Rows per chunk: small enough for the live part of the 48 work rows (64 KiB each) to stay in the
 # L2 cache, large enough that the Python cost of the ~140 ufunc calls per chunk stays below ~10%.
-_CHUNK = 8192
-_N_WORK_ROWS = 48
+CHUNK = 8192
+N_WORK_ROWS = 48
 
 # Rows with tr(B^2) / 2 outside this range are rescaled first; inside it no intermediate (up to
 # fourth powers of the entries of B) can overflow or lose precision to underflow.
@@ -90,7 +90,7 @@ _SIXTH = np.array(1.0 / 6.0)
 
 
 def _rescale_rows(
-    a6: np.ndarray,
+    c6: np.ndarray,
     sel: np.ndarray | slice,
     X: np.ndarray,
     S: np.ndarray,
@@ -106,7 +106,7 @@ def _rescale_rows(
     eigenvalues are known exactly.
     """
     # Component-major like the solver, so that the reductions run over contiguous rows.
-    r = np.ascontiguousarray(a6[sel].T)
+    r = np.ascontiguousarray(c6[:, sel])
     with np.errstate(over="ignore", invalid="ignore"):
         e1 = np.frexp(np.max(np.abs(r), axis=0))[1]
         r = np.ldexp(r, -e1)
@@ -127,13 +127,26 @@ def _rescale_rows(
     return e1, e2, qs, scalar
 
 
-def _solve_chunk(a6: np.ndarray, w_out: np.ndarray, v_out: np.ndarray, work: np.ndarray) -> None:
-    """Eigen-decompose the rows of ``a6`` (n, 6) into ``w_out`` (n, 3) and ``v_out`` (n, 3, 3).
+def solve_components(c6: np.ndarray, work: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eigen-decompose ``n`` matrices given component-major, in a work buffer (the fast path).
+
+    Parameters
+    ----------
+    c6 : (6, n) unique components ``(xx, yy, zz, xy, xz, yz)``, one row per component (any
+        strides; a contiguous row per component is fastest). Not modified.
+    work : (N_WORK_ROWS, >= n) float64 scratch buffer, C-contiguous; its first ``n`` columns
+        are overwritten.
+
+    Returns
+    -------
+    w : (3, n) eigenvalues in ascending order, a view of ``work``.
+    v : (3, 3, n) eigenvectors, ``v[i, k]`` component ``i`` of the unit eigenvector of ``w[k]``
+        (row-major matrices along the last axis, det +1), a view of ``work``.
 
     All intermediates are rows of ``work`` (component-major, contiguous along the batch) so that
     each ufunc call runs over contiguous memory; buffers are reused as soon as they are dead.
     """
-    n = a6.shape[0]
+    n = c6.shape[1]
     F = work[:, :n]
 
     # --- deviatoric part B = A - q I and H = tr(B^2) / 2 -------------------------------------
@@ -144,7 +157,7 @@ def _solve_chunk(a6: np.ndarray, w_out: np.ndarray, v_out: np.ndarray, work: np.
     s3, s4, s5 = S[3:]
     H = F[13]
     t = F[14]
-    np.copyto(X, a6.T)
+    np.copyto(X, c6)
     # Huge rows may overflow here; they fail the range check below and are redone exactly.
     with np.errstate(over="ignore", invalid="ignore"):
         np.add(c0, c1, out=q)
@@ -169,7 +182,7 @@ def _solve_chunk(a6: np.ndarray, w_out: np.ndarray, v_out: np.ndarray, work: np.
         idx = np.flatnonzero(~((H >= _H_LO) & (H <= _H_HI)))
         # A slice avoids fancy-index copies when the whole chunk needs it (e.g. all zeros).
         sel = idx if idx.size < n else slice(None)
-        rescaled = (idx, sel, *_rescale_rows(a6, sel, X, S, H, q))
+        rescaled = (idx, sel, *_rescale_rows(c6, sel, X, S, H, q))
 
     # --- isolated eigenvalue lam (Smith's formula) -------------------------------------------
     p = F[15]
@@ -326,16 +339,14 @@ def _solve_chunk(a6: np.ndarray, w_out: np.ndarray, v_out: np.ndarray, work: np.
     np.negative(t, out=t)
     np.maximum(t, lam, out=e2)
     np.minimum(t, lam, out=e0)
-    # Writing the strided output directly beats a separate transposing copy for 3 components
-    # (for the 9 of v it is the other way round).
-    np.add(E, q, out=w_out.T)
+    np.add(E, q, out=E)
     if rescaled is not None:
         idx, sel, ex1, ex2, qs, scalar = rescaled
         with np.errstate(over="ignore", invalid="ignore"):
             q_true = np.ldexp(qs, ex1)
-            wr = np.ldexp(w_out[sel], (ex1 + ex2)[:, None]) + q_true[:, None]
-        wr[scalar] = q_true[scalar, None]
-        w_out[sel] = wr
+            wr = np.ldexp(E[:, sel], ex1 + ex2) + q_true
+        wr[:, scalar] = q_true[scalar]
+        E[:, sel] = wr
 
     # --- eigenvectors -------------------------------------------------------------------------
     # Ascending order is [y-, y+, v] when lam is the largest eigenvalue and [v, y+, y-] when it is
@@ -372,11 +383,11 @@ def _solve_chunk(a6: np.ndarray, w_out: np.ndarray, v_out: np.ndarray, work: np.
     np.multiply(D3, fm, out=D3)
     np.add(Ym, D3, out=Z[:, 0])
     np.subtract(V3, D3, out=Z[:, 2])
-    np.copyto(v_out.reshape(n, 9), Z.reshape(9, n).T)
     if rescaled is not None:
         # Any basis is right for a multiple of the identity; return the one LAPACK returns.
         idx, scalar = rescaled[0], rescaled[-1]
-        v_out[idx[scalar]] = np.eye(3)
+        Z[:, :, idx[scalar]] = np.eye(3)[:, :, None]
+    return E, Z
 
 
 def eigh3(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -432,8 +443,12 @@ def eigh3(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     w = np.empty((n, 3))
     v = np.empty((n, 3, 3))
     if n:
-        work = np.empty((_N_WORK_ROWS, min(n, _CHUNK)))
-        for i in range(0, n, _CHUNK):
-            j = min(i + _CHUNK, n)
-            _solve_chunk(rows[i:j], w[i:j], v[i:j], work)
+        work = np.empty((N_WORK_ROWS, min(n, CHUNK)))
+        for i in range(0, n, CHUNK):
+            j = min(i + CHUNK, n)
+            e, z = solve_components(rows[i:j].T, work)
+            # Writing the strided output directly beats a separate transposing copy for the 3
+            # eigenvalues; for the 9 components of v it is the other way round.
+            w[i:j].T[:] = e
+            np.copyto(v[i:j].reshape(-1, 9), z.reshape(9, -1).T)
     return w.reshape(*lead, 3), v.reshape(*lead, 3, 3)

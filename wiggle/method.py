@@ -3,29 +3,37 @@
 Perturbations ``p`` (eq. 1) -> sliding-window covariance (eq. 2) -> stiffness, compliance
 axes and principal frame (eqs. 3-5). :func:`stiffness_batch` serves ``wiggle compute``;
 :class:`LiveStiffness` serves the live loop of ``wiggle record``, one sample at a time in
-O(1). Both run the same covariance scheme and the same eigen step, so they give the same
-``K`` on the same samples.
+O(1). Both run the same covariance scheme (the same additions in the same order) and the
+same eq. 5; the eigen step is the vectorised closed-form solver in batch and LAPACK on the
+single 3x3 live, so the two give the same ``K`` on the same samples to rounding (1e-12).
 """
 
 from __future__ import annotations
 
+import itertools
 import os
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from wiggle.covariance import StreamingCovariance, windowed_covariance
+from wiggle.covariance import BlockCovariance, StreamingCovariance, first_window_covariance
 from wiggle.params import MethodParams
 from wiggle.stiffness import (
+    WORK_ROWS,
     StiffnessBatch,
     StiffnessSample,
+    batch_rows,
     empty_batch,
-    stiffness_from_covariance,
+    fill_warm_up,
+    stiffness_from_components,
     stiffness_sample,
 )
 
-#: Rows per piece of :func:`stiffness_batch` (rounded down to whole windows).
-PIECE_ROWS = 1 << 16
+#: Rows per piece of :func:`stiffness_batch` (rounded down to whole windows). Pieces this
+#: large spill from L2 to L3, but each numpy call then runs long enough that two threads
+#: rarely wait for the GIL between calls; measured with ``benchmarks/compute.py``, 32k rows
+#: beat 8k by about 1.4x on two threads (and cost about 5% on one).
+PIECE_ROWS = 1 << 15
 
 #: Fewest rows per thread worth the threads' start-up.
 MIN_ROWS_PER_THREAD = 1 << 16
@@ -41,7 +49,12 @@ def default_threads(n: int) -> int:
 
 
 def stiffness_batch(
-    p: np.ndarray, window: int, method: MethodParams, threads: int | None = None
+    p: np.ndarray,
+    window: int,
+    method: MethodParams,
+    threads: int | None = None,
+    *,
+    piece_rows: int = PIECE_ROWS,
 ) -> StiffnessBatch:
     """The method on whole arrays.
 
@@ -54,43 +67,57 @@ def stiffness_batch(
         its array operations, so pieces of the array computed in threads run in parallel;
         each piece starts at a multiple of L with the L samples before it, so the rows are
         exactly those of one pass.
+    piece_rows : rows per piece (rounded down to whole windows, at least one); a tuning
+        knob, the rows do not depend on it.
 
     Returns
     -------
     StiffnessBatch with N rows; rows ``i < L-1`` are warm-up (``K = K_max I``, not valid).
+
+    Notes
+    -----
+    Each piece of rows goes from samples to outputs without leaving the cache: its
+    covariances (:func:`~wiggle.covariance.block_covariances`) are computed component-major
+    straight into the eigen step's input, and each output array is written once.
     """
     p = np.asarray(p, dtype=np.float64)
-    n = len(p)
+    n = p.shape[0]
+    L = window
     threads = default_threads(n) if threads is None else max(1, threads)
     out = empty_batch(n)
-    # Pieces of whole windows, small enough that a piece's covariances stay in cache on their
-    # way to the eigen step (one pass less over memory than covariance-then-stiffness).
-    step = max(1, PIECE_ROWS // window) * window
-    pieces = [(lo, min(lo + step, n)) for lo in range(0, n, step)]
-
-    def piece(lo: int, hi: int) -> None:
-        lead = window if lo else 0
-        cov = windowed_covariance(p[lo - lead : hi], window)[lead:]
-        stiffness_from_covariance(cov, method, out=_rows(out, lo, hi))
-
-    if threads == 1 or len(pieces) == 1:
-        for lo, hi in pieces:
-            piece(lo, hi)
+    fill_warm_up(batch_rows(out, 0, min(L - 1, n)), method)
+    if n < L:
         return out
+    step = max(1, piece_rows // L) * L
+    # Row L-1 (the first full window) is block 0 alone; pieces of whole blocks follow it.
+    starts = list(range(L, n, step))
+    first = np.empty((6, 1))
+    first[:, 0] = first_window_covariance(p[:L])
+    stiffness_from_components(first, method, np.empty((WORK_ROWS, 1)), batch_rows(out, L - 1, L))
+    if not starts:
+        return out
+    threads = min(threads, len(starts))
+
+    def run(share: list[int]) -> None:
+        # Each thread its own buffers, reused piece after piece: no allocation in the loop.
+        rows = min(step, n - L)
+        covariance = BlockCovariance(L, rows)
+        cov = np.empty((6, rows))
+        work = np.empty((WORK_ROWS, rows))
+        for lo in share:
+            hi = min(lo + step, n)
+            c = covariance(p[lo - L : hi], cov[:, : hi - lo])
+            stiffness_from_components(c, method, work, batch_rows(out, lo, hi))
+
+    if threads == 1:
+        run(starts)
+        return out
+    # Contiguous shares, so that each thread walks through memory in order.
+    bounds = np.linspace(0, len(starts), threads + 1).astype(int)
     with ThreadPoolExecutor(max_workers=threads) as pool:
-        for f in [pool.submit(piece, lo, hi) for lo, hi in pieces]:
+        for f in [pool.submit(run, starts[a:b]) for a, b in itertools.pairwise(bounds)]:
             f.result()
     return out
-
-
-def _rows(batch: StiffnessBatch, lo: int, hi: int) -> StiffnessBatch:
-    return StiffnessBatch(
-        batch.stiffness[lo:hi],
-        batch.axes[lo:hi],
-        batch.frame[lo:hi],
-        batch.gains[lo:hi],
-        batch.valid[lo:hi],
-    )
 
 
 class LiveStiffness:

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from wiggle.eig3 import eigh3
+from wiggle.eig3 import CHUNK, N_WORK_ROWS, solve_components
 from wiggle.params import MethodParams
 from wiggle.rotations import quaternion_from_matrix
 
@@ -70,12 +70,6 @@ class StiffnessBatch:
         return quaternion_from_matrix(self.frame)
 
 
-_FLIP_THIRD = np.array([1.0, 1.0, -1.0])
-
-#: Rows per internal chunk of :func:`stiffness_from_covariance`: keeps its arrays in cache.
-CHUNK_ROWS = 1 << 15
-
-
 def empty_batch(n: int) -> StiffnessBatch:
     """An uninitialised batch of ``n`` rows, to be filled with ``out=``."""
     return StiffnessBatch(
@@ -85,6 +79,27 @@ def empty_batch(n: int) -> StiffnessBatch:
         np.empty((n, 3)),
         np.empty(n, bool),
     )
+
+
+def batch_rows(batch: StiffnessBatch, lo: int, hi: int) -> StiffnessBatch:
+    """Rows ``lo:hi`` of ``batch`` as views, to be written with ``out=``."""
+    return StiffnessBatch(
+        batch.stiffness[lo:hi],
+        batch.axes[lo:hi],
+        batch.frame[lo:hi],
+        batch.gains[lo:hi],
+        batch.valid[lo:hi],
+    )
+
+
+def fill_warm_up(out: StiffnessBatch, method: MethodParams) -> None:
+    """Write the warm-up output into every row of ``out``: ``K = K_max I``, not valid."""
+    k_max = method.k_max_n_per_m
+    out.stiffness[:] = k_max * np.eye(3)
+    out.frame[:] = np.eye(3)
+    out.gains[:] = k_max
+    out.axes[:] = method.sigma_min_m
+    out.valid[:] = False
 
 
 def stiffness_from_covariance(
@@ -97,84 +112,99 @@ def stiffness_from_covariance(
     cov : (N, 6) covariance components (xx, yy, zz, xy, xz, yz) in m^2; NaN rows mark warm-up
         samples, which get ``K = K_max I`` (the robot stays stiff until a full window exists).
     method : the method's parameters.
-
     out : a batch of N rows to write into (see :func:`empty_batch`), or None.
 
     Returns
     -------
     StiffnessBatch (``out`` when given)
-
-    Notes
-    -----
-    The eigen-decomposition is the closed-form solver of :mod:`wiggle.eig3`; everything
-    after it works on one component per contiguous array, in cache-sized chunks.
     """
     cov = np.asarray(cov, dtype=np.float64)
     n = cov.shape[0]
     out = empty_batch(n) if out is None else out
-    np.logical_not(np.isnan(cov[:, 0]), out=out.valid)
-    for lo in range(0, n, CHUNK_ROWS):
-        hi = min(lo + CHUNK_ROWS, n)
-        _chunk(
-            cov[lo:hi],
-            out.valid[lo:hi],
-            method,
-            out.stiffness[lo:hi],
-            out.axes[lo:hi],
-            out.frame[lo:hi],
-            out.gains[lo:hi],
-        )
+    work = np.empty((WORK_ROWS, min(n, CHUNK)))
+    for lo in range(0, n, CHUNK):
+        hi = min(lo + CHUNK, n)
+        stiffness_from_components(cov[lo:hi].T, method, work, batch_rows(out, lo, hi))
     return out
 
 
-def _chunk(
-    cov: np.ndarray,
-    valid: np.ndarray,
-    method: MethodParams,
-    k_out: np.ndarray,
-    axes_out: np.ndarray,
-    frame_out: np.ndarray,
-    gains_out: np.ndarray,
+#: Rows of the work buffer of :func:`stiffness_from_components`: the eigensolver's, then ours.
+WORK_ROWS = N_WORK_ROWS + 22
+
+
+def stiffness_from_components(
+    c6: np.ndarray, method: MethodParams, work: np.ndarray, out: StiffnessBatch
 ) -> None:
-    lam, q = eigh3(cov)  # NaN (warm-up) rows stay NaN and are overwritten below
+    """:func:`stiffness_from_covariance` on component-major covariances (the batch kernel).
+
+    Parameters
+    ----------
+    c6 : (6, n) covariance components (xx, yy, zz, xy, xz, yz) in m^2, one row per
+        component, n <= ``work.shape[1]``; NaN columns are warm-up samples.
+    method : the method's parameters.
+    work : (:data:`WORK_ROWS`, >= n) float64 scratch buffer, C-contiguous, overwritten.
+        Reused from call to call, so that the kernel allocates nothing large (fresh memory
+        costs page faults, more than the arithmetic here).
+    out : n rows to write.
+
+    Notes
+    -----
+    The eigen-decomposition is the closed-form solver of :mod:`wiggle.eig3`; everything
+    after it works on one component per contiguous array, and each output is written once,
+    by one transposing copy.
+    """
+    n = c6.shape[1]
+    lam, v = solve_components(c6, work)  # NaN (warm-up) columns stay NaN, overwritten below
+    own = work[N_WORK_ROWS:WORK_ROWS, :n]
+    frac, gains, a0, a1, k9, t = own[0:3], own[3:6], own[6:9], own[9:12], own[12:21], own[21]
+    valid = out.valid
+    np.logical_not(np.isnan(c6[0]), out=valid)
     k_max, k_min = method.k_max_n_per_m, method.k_min_n_per_m
     s_min, span = method.sigma_min_m, method.sigma_max_m - method.sigma_min_m
     # Long axis first: descending sigma is descending lambda, the reverse of eigh's order.
-    frac = np.sqrt(np.maximum(lam[:, ::-1].T, 0.0))  # (3, M) sigma, descending
-    frac -= s_min
-    frac /= span
-    np.clip(frac, 0.0, 1.0, out=frac)
-    gains = k_max - (k_max - k_min) * frac  # gamma (eq. 5, corrected)
-    # eigh3's frames have det +1; reversing the column order flips it, so the (new) third
-    # column is negated to keep a rotation.
-    np.multiply(q[:, :, ::-1], _FLIP_THIRD, out=frame_out)
-    f = q.transpose(1, 2, 0).copy()  # f[i, c]: component i of eigh3's column c, (3, 3, M)
-    # K = sum_c gamma_c f_c f_c^T = g_l I + sum_{c != l} (g_c - g_l) f_c f_c^T, with l the
-    # long axis (eigh3's last column): two outer products instead of three.
+    np.maximum(lam[::-1], 0.0, out=frac)
+    np.sqrt(frac, out=frac)  # sigma, descending
+    np.clip(frac, s_min, s_min + span, out=frac)  # c = clip(sigma, sigma_min, sigma_max)
+    out.axes[:] = frac.T
+    # gamma (eq. 5, corrected) on the clipped sigma, where it is affine: k_max - slope (c -
+    # s_min), exactly k_max for c = sigma_min. The rule of stiffness_gain, in fewer passes.
+    slope = (k_max - k_min) / span
+    np.subtract(frac, s_min, out=gains)
+    gains *= -slope
+    gains += k_max
+    out.gains[:] = gains.T
+    # K = sum_c gamma_c v_c v_c^T = g_l I + sum_{c != l} (g_c - g_l) v_c v_c^T, with l the
+    # long axis (the solver's last column): two outer products instead of three.
     g_long = gains[0]
-    d_mid = gains[1] - g_long  # eigh3 column 1
-    d_short = gains[2] - g_long  # eigh3 column 0
-    a0 = f[:, 0] * d_short  # (3, M)
-    a1 = f[:, 1] * d_mid
-    k9 = np.empty((9, len(cov)))  # row-major components, one contiguous array each
+    gains[1] -= g_long  # the solver's column 1
+    gains[2] -= g_long  # the solver's column 0
+    np.multiply(v[:, 0], gains[2], out=a0)
+    np.multiply(v[:, 1], gains[1], out=a1)
     for i in range(3):
         for j in range(i, 3):
             kij = k9[3 * i + j]
-            np.multiply(a0[i], f[j, 0], out=kij)
-            kij += a1[i] * f[j, 1]
+            np.multiply(a0[i], v[j, 0], out=kij)
+            np.multiply(a1[i], v[j, 1], out=t)
+            kij += t
             if i == j:
                 kij += g_long
             else:
                 k9[3 * j + i] = kij
-    k_out.reshape(-1, 9)[:] = k9.T
-    axes_out[:] = (s_min + span * frac).T  # c = clip(sigma, sigma_min, sigma_max)
-    gains_out[:] = gains.T
+    out.stiffness.reshape(n, 9)[:] = k9.T
+    # The solver's frames have det +1; reversing the column order flips it, so the (new)
+    # third column is negated to keep a rotation. Built component-major, then written by one
+    # transposing copy (a strided multiply into the output costs several times more).
+    f = k9.reshape(3, 3, n)  # [component, column, row]
+    np.copyto(f[:, 0], v[:, 2])
+    np.copyto(f[:, 1], v[:, 1])
+    np.negative(v[:, 0], out=f[:, 2])
+    out.frame.reshape(n, 9)[:] = k9.T
     if not valid.all():
         w = ~valid
-        k_out[w] = k_max * np.eye(3)
-        frame_out[w] = np.eye(3)
-        gains_out[w] = k_max
-        axes_out[w] = s_min
+        out.stiffness[w] = k_max * np.eye(3)
+        out.frame[w] = np.eye(3)
+        out.gains[w] = k_max
+        out.axes[w] = s_min
 
 
 @dataclass(frozen=True)
