@@ -4,11 +4,12 @@ Run: ``.venv/bin/python benchmarks/compute.py [--samples 1000000] [--repeat 5]``
 
 Measured in one run, on the same random session (100 Hz, L = 100):
 
-- naive: a per-sample Python loop, ``np.cov`` + ``np.linalg.eigh`` per window (timed on a
-  subset, reported per sample);
+- naive: a per-sample Python loop, ``np.cov`` + ``np.linalg.eigh`` per window, then K, axes
+  and frame as the others (timed on a subset, reported per sample);
 - numpy baseline: cumulative-sum covariance + batched ``np.linalg.eigh`` + einsum rebuild,
   the straightforward vectorised implementation;
-- kernel: ``wiggle.method.stiffness_batch`` (windowed covariance -> K, axes, frames);
+- kernel: ``wiggle.method.stiffness_batch`` (windowed covariance -> K, axes, frames), with
+  its default threads (one per CPU, here 2) and, as "kernel, 1 thread", on one;
 - end to end: ``wiggle.compute.compute_profile`` (read session .h5, compute, write profile .h5);
 - streaming: ``wiggle.method.LiveStiffness.push``, per sample (the live loop's cost);
 - memory: ``wiggle compute`` in a fresh process on a ``--rss-samples`` session (default
@@ -33,24 +34,37 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from wiggle.compute import compute_profile
-from wiggle.method import LiveStiffness, stiffness_batch
+from wiggle.method import LiveStiffness, default_threads, stiffness_batch
 from wiggle.params import Params
 from wiggle.session import Samples, Session, SessionInfo, write_session
 from wiggle.stiffness import compliance_semi_axes, stiffness_gain
 
 
 def naive(p: np.ndarray, window: int, params: Params) -> np.ndarray:
-    """Per-sample loop: np.cov + eigh on each full window."""
+    """Per-sample loop: np.cov + eigh on each full window, then K, axes and frame.
+
+    The same three outputs as the kernel and the numpy baseline; K is returned.
+    """
     m = params.method
-    out = np.empty((len(p), 3, 3))
-    for i in range(len(p)):
+    n = len(p)
+    out = np.empty((n, 3, 3))
+    axes = np.empty((n, 3))
+    frames = np.empty((n, 3, 3))
+    for i in range(n):
         if i < window - 1:
             out[i] = m.k_max_n_per_m * np.eye(3)
+            axes[i] = m.sigma_min_m
+            frames[i] = np.eye(3)
             continue
         cov = np.cov(p[i - window + 1 : i + 1].T, bias=True)
         lam, q = np.linalg.eigh(cov)
         gamma = stiffness_gain(np.sqrt(np.maximum(lam, 0)), m)
         out[i] = (q * gamma) @ q.T
+        axes[i] = compliance_semi_axes(gamma[::-1], m)
+        frame = q[:, ::-1].copy()
+        if np.linalg.det(frame) < 0:
+            frame[:, 2] = -frame[:, 2]
+        frames[i] = frame
     return out
 
 
@@ -112,6 +126,9 @@ def main() -> None:
     t_naive_per = t_naive / args.naive_samples
     t_base = median_time(lambda: numpy_baseline(p, window, params), args.repeat)
     t_kernel = median_time(lambda: stiffness_batch(p, window, params.method), args.repeat)
+    t_kernel1 = median_time(
+        lambda: stiffness_batch(p, window, params.method, threads=1), args.repeat
+    )
 
     live = LiveStiffness(window, params.method)
     m_stream = min(n, 20_000)
@@ -143,7 +160,8 @@ def main() -> None:
     rows = [
         ("naive loop (np.cov + eigh)", t_naive_per * n, t_naive_per),
         ("numpy baseline (cumsum + eigh)", t_base, t_base / n),
-        ("kernel (stiffness_batch)", t_kernel, t_kernel / n),
+        (f"kernel ({default_threads(n)} threads)", t_kernel, t_kernel / n),
+        ("kernel, 1 thread", t_kernel1, t_kernel1 / n),
         ("end to end (compute_profile)", t_e2e, t_e2e / n),
     ]
     for name, total, per in rows:

@@ -159,20 +159,18 @@ def test_hypothesis_batch_and_streaming_match_np_cov(window, extra, seed, offset
     assert np.max(np.abs(s - want)) <= max(1e-9 * np.max(np.abs(want)), tol)
 
 
-@pytest.mark.parametrize(
-    "window,n", [(5, 5 * 40), (5, 5 * 40 + 3), (100, 100 * 35 + 1), (3, 3 * 50 + 2)]
-)
-def test_lockstep_sums_match_np_cov_and_cumsum_bit_for_bit(window, n, monkeypatch):
-    """Running sums across blocks in lock-step: the same additions as np.cumsum per block."""
-    rng = np.random.default_rng(n)
+@pytest.mark.parametrize("extra", [0, 1, 157])
+def test_rows_across_groups_and_a_partial_last_block_match_np_cov(extra):
+    """Windows on both sides of the internal group borders, and in a padded last block."""
+    window = 100
+    step = (covariance.GROUP_SAMPLES // window) * window
+    n = window + 2 * step + extra
+    rng = np.random.default_rng(extra)
     p = np.array([0.9, -0.4, 0.2]) + rng.normal(scale=[3e-3, 1e-3, 2e-3], size=(n, 3))
-    monkeypatch.setattr(covariance, "LOCKSTEP_MIN_BLOCKS", 1)
-    lockstep = windowed_covariance(p, window)
-    monkeypatch.setattr(covariance, "LOCKSTEP_MIN_BLOCKS", 10**9)
-    per_block = windowed_covariance(p, window)
-    np.testing.assert_array_equal(lockstep, per_block)
-    want = ref_cov(p, window)[window - 1 :]
-    assert rel_err(to_matrices(lockstep[window - 1 :]), want) < 1e-9
+    got = to_matrices(windowed_covariance(p, window))
+    rows = np.r_[window - 1 : window + 3, step - 2 : step + 203, n - 150 : n]
+    want = np.stack([np.cov(p[i - window + 1 : i + 1].T, bias=True) for i in rows])
+    assert rel_err(got[rows], want) < 1e-9
 
 
 def test_block_covariance_refuses_a_segment_longer_than_its_buffers():

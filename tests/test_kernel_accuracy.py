@@ -14,7 +14,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from wiggle import covariance
 from wiggle.covariance import windowed_covariance
 from wiggle.method import PIECE_ROWS, stiffness_batch
 from wiggle.params import MethodParams
@@ -112,33 +111,26 @@ def check(p: np.ndarray, threads: int, piece_rows: int = PIECE_ROWS) -> None:
     assert (np.abs(c6 - ref6) / scale).max() <= REL
 
 
-@pytest.mark.parametrize("path", ["one piece", "threaded pieces, lock-step sums"])
+@pytest.mark.parametrize("path", ["one piece", "threaded pieces"])
 @pytest.mark.parametrize("kind", KINDS)
-def test_kernel_within_1e9_of_two_pass_reference(kind, path, monkeypatch):
+def test_kernel_within_1e9_of_two_pass_reference(kind, path):
     p = family(kind)
     if path == "one piece":
         check(p, threads=1)
-    else:
-        # Pieces of 2 windows over 2 threads, and the lock-step running sums on every piece
-        # (by default they only run on pieces of many blocks, as on long sessions).
-        monkeypatch.setattr(covariance, "LOCKSTEP_MIN_BLOCKS", 2)
+    else:  # pieces of 2 windows over 2 threads
         check(np.concatenate([p] * 3), threads=2, piece_rows=2 * L)
 
 
-def test_pieces_threads_and_sums_do_not_change_a_bit(monkeypatch):
+def test_pieces_and_threads_do_not_change_a_bit():
     """The rows are the same bit for bit however the work is cut up."""
     p = family("offset-large-wiggle", n=23 * L + 13)
     one = stiffness_batch(p, L, M, threads=1)
-    for lockstep in (2, 10**9):
-        monkeypatch.setattr(covariance, "LOCKSTEP_MIN_BLOCKS", lockstep)
-        for threads, piece_rows in [(1, 3 * L), (2, L), (3, 4 * L + 7), (5, 2 * L), (2, 10**6)]:
-            many = stiffness_batch(p, L, M, threads=threads, piece_rows=piece_rows)
-            for name in ("stiffness", "axes", "frame", "gains", "valid"):
-                np.testing.assert_array_equal(
-                    getattr(one, name),
-                    getattr(many, name),
-                    err_msg=f"{name} {threads} {piece_rows}",
-                )
+    for threads, piece_rows in [(1, 3 * L), (2, L), (3, 4 * L + 7), (5, 2 * L), (2, 10**6)]:
+        many = stiffness_batch(p, L, M, threads=threads, piece_rows=piece_rows)
+        for name in ("stiffness", "axes", "frame", "gains", "valid"):
+            np.testing.assert_array_equal(
+                getattr(one, name), getattr(many, name), err_msg=f"{name} {threads} {piece_rows}"
+            )
 
 
 @settings(max_examples=40, deadline=None)

@@ -25,8 +25,9 @@ from wiggle.profile import ProfileInfo, ProfileWriter
 from wiggle.session import FORMAT as SESSION_FORMAT
 from wiggle.session import Session, SessionReader, trials_from_events
 
-#: Rows per chunk, rounded down to a whole number of windows.
-CHUNK_SAMPLES = 1 << 16
+#: Rows per chunk, rounded down to a whole number of windows: enough for the kernel's two
+#: threads to get several pieces each, while a chunk's arrays stay near 100 MB.
+CHUNK_SAMPLES = 1 << 18
 
 ProgressCallback = Callable[[int, int], None]
 

@@ -92,11 +92,6 @@ def windowed_covariance(p: np.ndarray, window: int) -> np.ndarray:
     return out
 
 
-#: Fewest blocks per call for which the running sums are taken across blocks in lock-step
-#: (one vectorised add per sample index) rather than along each block by ``np.cumsum``.
-LOCKSTEP_MIN_BLOCKS = 32
-
-
 class BlockCovariance:
     """Covariances of the windows ending in a group of blocks, component-major (the batch path).
 
@@ -111,11 +106,10 @@ class BlockCovariance:
 
     Notes
     -----
-    The head sums are running sums along each block, a chain of dependent additions that
-    ``np.cumsum`` walks one block at a time at the adder's latency. When a call spans many
-    blocks they are instead laid out sample-index-major, ``(L, 9, blocks)``, and summed in
-    lock-step: one vectorised add per sample index over all blocks and moments. The
-    additions, and so the results, are the same bit for bit.
+    The head sums are running sums along each block (``np.cumsum``: sequential additions,
+    the same as :class:`StreamingCovariance` makes). Summing across blocks in lock-step, one
+    vectorised add per sample index, is about 5% faster on one thread but slower on two:
+    its hundred short numpy calls per piece make the threads queue for the GIL.
     """
 
     def __init__(self, window: int, max_rows: int) -> None:
@@ -125,12 +119,11 @@ class BlockCovariance:
         self.max_rows = max_rows
         self._x = np.empty(3 * nb * L)
         self._mom = np.empty(9 * nb * L)
-        self._lockstep = np.empty(9 * nb * L)
         self._tail = np.empty((9, nb - 1, L))
         self._d = np.empty((3, nb - 1, L))
         self._u = np.empty((3, nb - 1, L))
         self._mean = np.empty((3, nb - 1, L))
-        self._t = np.empty((nb - 1, L))
+        self._t = np.empty((3, nb - 1, L))
         self._cov = np.empty((6, nb - 1, L))
         self._n_tail = np.arange(L - 1, -1, -1, dtype=np.float64)  # samples in the tail, by j
 
@@ -154,10 +147,7 @@ class BlockCovariance:
         if not L < m <= L + self.max_rows:
             raise ValueError(f"segment of {m} samples for window {L}, at most {self.max_rows} rows")
         nb = -(-m // L)
-        if nb >= LOCKSTEP_MIN_BLOCKS:
-            heads, ref = self._heads_lockstep(seg, nb)
-        else:
-            heads, ref = self._heads_cumsum(seg, nb)
+        heads, ref = self._heads(seg, nb)
         tail = self._tail[:, : nb - 1]
         # Tail sums sum_{k > j} from the head sums: total - head[j], one subtraction instead of
         # a second, reversed running sum. Both are sums over the same block, centred on its
@@ -175,13 +165,13 @@ class BlockCovariance:
             d,
             L,
             cov,
-            (self._u[:, : nb - 1], self._mean[:, : nb - 1], self._t[: nb - 1]),
+            (self._u[:, : nb - 1], self._mean[:, : nb - 1], self._t[:, : nb - 1]),
         )
         if not whole:
             out[:] = cov.reshape(6, -1)[:, : m - L]
         return out
 
-    def _heads_cumsum(self, seg: np.ndarray, nb: int) -> tuple[np.ndarray, np.ndarray]:
+    def _heads(self, seg: np.ndarray, nb: int) -> tuple[np.ndarray, np.ndarray]:
         """(9, nb, L) head sums and (3, nb) block references, block-major."""
         L, m = self.window, seg.shape[0]
         x = self._x[: 3 * nb * L].reshape(3, nb * L)
@@ -195,27 +185,6 @@ class BlockCovariance:
             np.multiply(mom[i], mom[j], out=mom[3 + k])
         return np.cumsum(mom, axis=2, out=mom), ref
 
-    def _heads_lockstep(self, seg: np.ndarray, nb: int) -> tuple[np.ndarray, np.ndarray]:
-        """As :meth:`_heads_cumsum`, summed across blocks in lock-step (same additions)."""
-        L, m = self.window, seg.shape[0]
-        x = self._x[: 3 * nb * L].reshape(L, 3, nb)  # [j, component, block]
-        full = m // L
-        np.copyto(x[:, :, :full], seg[: full * L].reshape(full, L, 3).transpose(1, 2, 0))
-        if full < nb:
-            rest = m - full * L
-            x[:rest, :, full] = seg[full * L :]
-            x[rest:, :, full] = seg[-1]  # pad the last block with its last sample
-        ref = x[0].copy()  # r_b, each block's first sample, (3, nb)
-        mom = self._lockstep[: 9 * nb * L].reshape(L, 9, nb)
-        np.subtract(x, ref, out=mom[:, :3])  # q, centred per block
-        for k, (i, j) in enumerate(COMPONENTS):
-            np.multiply(mom[:, i], mom[:, j], out=mom[:, 3 + k])
-        for j in range(1, L):
-            np.add(mom[j - 1], mom[j], out=mom[j])
-        heads = self._mom[: 9 * nb * L].reshape(9, nb, L)
-        np.copyto(heads, mom.transpose(1, 2, 0))
-        return heads, ref
-
 
 def first_window_covariance(p0: np.ndarray) -> np.ndarray:
     """(6,) covariance of the first complete window (block 0, no tail), samples ``p0`` (L, 3) in m.
@@ -227,7 +196,7 @@ def first_window_covariance(p0: np.ndarray) -> np.ndarray:
     head = np.cumsum(mom, axis=2)[:, :, -1:]
     zero = np.zeros_like(head)
     cov = np.empty((6, 1, 1))
-    scratch = (np.empty((3, 1, 1)), np.empty((3, 1, 1)), np.empty((1, 1)))
+    scratch = (np.empty((3, 1, 1)), np.empty((3, 1, 1)), np.empty((3, 1, 1)))
     _combine_soa(head, zero, np.zeros(1), np.zeros((3, 1, 1)), p0.shape[0], cov, scratch)
     return cov.reshape(6)
 
@@ -260,7 +229,7 @@ def _combine_soa(
         ``u = t1 + n d``.
     window : L.
     cov : (6, B, M) array to write the covariance components into.
-    scratch : arrays of shapes (3, B, M), (3, B, M) and (B, M), overwritten.
+    scratch : three arrays of shape (3, B, M), overwritten.
 
     Returns
     -------
@@ -274,17 +243,31 @@ def _combine_soa(
     u += t1
     np.add(head[:3], u, out=mean)
     mean /= window
-    for k, (i, j) in enumerate(COMPONENTS):
-        c = cov[k]
-        np.add(head[3 + k], tail[3 + k], out=c)
-        np.multiply(t1[i], d[j], out=t)
-        c += t
-        np.multiply(d[i], u[j], out=t)
-        c += t
-        c /= window
-        np.multiply(mean[i], mean[j], out=t)
-        c -= t
+    # Per component the same operations, in the same order, as StreamingCovariance; done on
+    # groups of components at once, because with two threads every numpy call is a chance
+    # to queue for the GIL.
+    np.add(head[3:], tail[3:], out=cov)
+    for c, i, j in _GROUPS:
+        tc = t[: c.stop - c.start]
+        np.multiply(t1[i], d[j], out=tc)
+        cov[c] += tc
+        np.multiply(d[i], u[j], out=tc)
+        cov[c] += tc
+    cov /= window
+    for c, i, j in _GROUPS:
+        tc = t[: c.stop - c.start]
+        np.multiply(mean[i], mean[j], out=tc)
+        cov[c] -= tc
     return cov
+
+
+#: COMPONENTS in groups of slices (components, rows i, rows j): (xx, yy, zz) = (i, i) for
+#: i = 0..2; (xy, xz) = (0, j) for j = 1..2; (yz) = (1, 2).
+_GROUPS = (
+    (slice(0, 3), slice(0, 3), slice(0, 3)),
+    (slice(3, 5), slice(0, 1), slice(1, 3)),
+    (slice(5, 6), slice(1, 2), slice(2, 3)),
+)
 
 
 class StreamingCovariance:
