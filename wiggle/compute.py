@@ -25,9 +25,9 @@ from wiggle.profile import ProfileInfo, ProfileWriter
 from wiggle.session import FORMAT as SESSION_FORMAT
 from wiggle.session import Session, SessionReader, trials_from_events
 
-#: Rows per chunk, rounded down to a whole number of windows: enough for the kernel's two
-#: threads to get several pieces each, while a chunk's arrays stay near 100 MB.
-CHUNK_SAMPLES = 1 << 18
+#: Rows per chunk, rounded down to a whole number of windows: two of the kernel's pieces
+#: (one per thread), while a chunk's arrays, about 1 kB a row in all, stay near 70 MB.
+CHUNK_SAMPLES = 1 << 16
 
 ProgressCallback = Callable[[int, int], None]
 

@@ -35,12 +35,12 @@ from wiggle.stiffness import (
 #: beat 8k by about 1.4x on two threads (and cost about 5% on one).
 PIECE_ROWS = 1 << 15
 
-#: Fewest rows per thread worth the threads' start-up.
-MIN_ROWS_PER_THREAD = 1 << 16
+#: Fewest rows per thread worth the threads' start-up: one piece.
+MIN_ROWS_PER_THREAD = PIECE_ROWS
 
 
 def default_threads(n: int) -> int:
-    """Threads for ``n`` rows: the CPUs this process may use, one per 64k rows at least."""
+    """Threads for ``n`` rows: the CPUs this process may use, one per piece at most."""
     try:
         cpus = len(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux

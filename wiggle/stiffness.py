@@ -129,7 +129,14 @@ def stiffness_from_covariance(
 
 
 #: Rows of the work buffer of :func:`stiffness_from_components`: the eigensolver's, then ours.
-WORK_ROWS = N_WORK_ROWS + 22
+WORK_ROWS = N_WORK_ROWS + 21
+
+#: Components of K computed together: (rows of the row-major k9, rows i, rows j).
+_K_GROUPS = (
+    (slice(0, 9, 4), slice(0, 3), slice(0, 3)),  # xx, yy, zz
+    (slice(1, 3), slice(0, 1), slice(1, 3)),  # xy, xz
+    (slice(5, 6), slice(1, 2), slice(2, 3)),  # yz
+)
 
 
 def stiffness_from_components(
@@ -156,7 +163,7 @@ def stiffness_from_components(
     n = c6.shape[1]
     lam, v = solve_components(c6, work)  # NaN (warm-up) columns stay NaN, overwritten below
     own = work[N_WORK_ROWS:WORK_ROWS, :n]
-    frac, gains, a0, a1, k9, t = own[0:3], own[3:6], own[6:9], own[9:12], own[12:21], own[21]
+    frac, gains, a0, a1, k9 = own[0:3], own[3:6], own[6:9], own[9:12], own[12:21]
     valid = out.valid
     np.logical_not(np.isnan(c6[0]), out=valid)
     k_max, k_min = method.k_max_n_per_m, method.k_min_n_per_m
@@ -176,20 +183,21 @@ def stiffness_from_components(
     # K = sum_c gamma_c v_c v_c^T = g_l I + sum_{c != l} (g_c - g_l) v_c v_c^T, with l the
     # long axis (the solver's last column): two outer products instead of three.
     g_long = gains[0]
-    gains[1] -= g_long  # the solver's column 1
-    gains[2] -= g_long  # the solver's column 0
+    gains[1:] -= g_long  # the solver's columns 1 and 0
     np.multiply(v[:, 0], gains[2], out=a0)
     np.multiply(v[:, 1], gains[1], out=a1)
-    for i in range(3):
-        for j in range(i, 3):
-            kij = k9[3 * i + j]
-            np.multiply(a0[i], v[j, 0], out=kij)
-            np.multiply(a1[i], v[j, 1], out=t)
-            kij += t
-            if i == j:
-                kij += g_long
-            else:
-                k9[3 * j + i] = kij
+    # k_ij = a0_i v_j0 + a1_i v_j1 (+ g_l on the diagonal), in three groups of components
+    # (diagonal; xy, xz; yz) rather than one by one: with two threads every numpy call is
+    # a chance to queue for the GIL. frac is free again and holds the second product.
+    for k, i, j in _K_GROUPS:
+        kij = k9[k]
+        tk = frac[: len(kij)]
+        np.multiply(a0[i], v[j, 0], out=kij)
+        np.multiply(a1[i], v[j, 1], out=tk)
+        kij += tk
+    k9[0::4] += g_long
+    np.copyto(k9[3:7:3], k9[1:3])  # K is symmetric: (1, 0), (2, 0) = (0, 1), (0, 2)
+    np.copyto(k9[7], k9[5])  # (2, 1) = (1, 2)
     out.stiffness.reshape(n, 9)[:] = k9.T
     # The solver's frames have det +1; reversing the column order flips it, so the (new)
     # third column is negated to keep a rotation. Built component-major, then written by one
