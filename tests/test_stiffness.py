@@ -339,3 +339,34 @@ def test_hypothesis_matches_reference(arr, window):
     b = stiffness_batch(arr, window, M)
     want = ref_stiffness(arr, window, *ARGS)
     assert np.max(np.abs(b.stiffness - want)) <= 1e-7 * KMAX
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
+def test_a_non_finite_sample_makes_its_windows_invalid_and_stiff(axis, bad):
+    """Any coordinate: the windows holding the sample are not valid and get K = K_max I."""
+    window, n = 10, 120
+    p = np.random.default_rng(axis).normal(scale=0.05, size=(n, 3))
+    p[40, axis] = bad
+    b = stiffness_batch(p, window, M)
+    holding = np.arange(40, 40 + window)
+    assert not b.valid[holding].any()
+    stiff = b.stiffness[~b.valid]
+    np.testing.assert_array_equal(stiff, np.broadcast_to(M.k_max_n_per_m * np.eye(3), stiff.shape))
+    assert np.isfinite(b.stiffness).all() and np.isfinite(b.frame).all()
+    assert b.valid[window - 1 : 40].all() and b.valid[80:].all()
+
+
+def test_out_must_be_c_contiguous():
+    cov = np.tile([1e-3, 2e-3, 3e-3, 0.0, 0.0, 0.0], (4, 1))
+    out = stiffness_from_covariance(cov, M)  # fills a fresh batch
+    strided = type(out)(
+        out.stiffness.copy(),
+        out.axes.copy(),
+        np.zeros((4, 3, 3)).transpose(0, 2, 1),
+        out.gains.copy(),
+        out.valid.copy(),
+    )
+    with pytest.raises(ValueError, match="C-contiguous"):
+        stiffness_from_covariance(cov, M, out=strided)

@@ -77,7 +77,7 @@ def stiffness_batch(
     Notes
     -----
     Each piece of rows goes from samples to outputs without leaving the cache: its
-    covariances (:func:`~wiggle.covariance.block_covariances`) are computed component-major
+    covariances (:class:`~wiggle.covariance.BlockCovariance`) are computed component-major
     straight into the eigen step's input, and each output array is written once.
     """
     p = np.asarray(p, dtype=np.float64)

@@ -109,10 +109,12 @@ def stiffness_from_covariance(
 
     Parameters
     ----------
-    cov : (N, 6) covariance components (xx, yy, zz, xy, xz, yz) in m^2; NaN rows mark warm-up
-        samples, which get ``K = K_max I`` (the robot stays stiff until a full window exists).
+    cov : (N, 6) covariance components (xx, yy, zz, xy, xz, yz) in m^2; rows that are not
+        finite (NaN marks warm-up) get ``K = K_max I`` and are not valid (the robot stays
+        stiff until a full window exists).
     method : the method's parameters.
-    out : a batch of N rows to write into (see :func:`empty_batch`), or None.
+    out : a batch of N rows with C-contiguous arrays to write into (see
+        :func:`empty_batch`), or None.
 
     Returns
     -------
@@ -120,7 +122,12 @@ def stiffness_from_covariance(
     """
     cov = np.asarray(cov, dtype=np.float64)
     n = cov.shape[0]
-    out = empty_batch(n) if out is None else out
+    if out is None:
+        out = empty_batch(n)
+    elif not all(
+        a.flags.c_contiguous for a in (out.stiffness, out.axes, out.frame, out.gains, out.valid)
+    ):
+        raise ValueError("out: arrays must be C-contiguous (see empty_batch)")
     work = np.empty((WORK_ROWS, min(n, CHUNK)))
     for lo in range(0, n, CHUNK):
         hi = min(lo + CHUNK, n)
@@ -147,7 +154,8 @@ def stiffness_from_components(
     Parameters
     ----------
     c6 : (6, n) covariance components (xx, yy, zz, xy, xz, yz) in m^2, one row per
-        component, n <= ``work.shape[1]``; NaN columns are warm-up samples.
+        component, n <= ``work.shape[1]``; columns that are not finite (NaN: warm-up) get
+        ``K = K_max I`` and are not valid.
     method : the method's parameters.
     work : (:data:`WORK_ROWS`, >= n) float64 scratch buffer, C-contiguous, overwritten.
         Reused from call to call, so that the kernel allocates nothing large (fresh memory
@@ -165,7 +173,12 @@ def stiffness_from_components(
     own = work[N_WORK_ROWS:WORK_ROWS, :n]
     frac, gains, a0, a1, k9 = own[0:3], own[3:6], own[6:9], own[9:12], own[12:21]
     valid = out.valid
-    np.logical_not(np.isnan(c6[0]), out=valid)
+    # A NaN or infinity anywhere in the window reaches its coordinate's variance, so a
+    # finite trace is a finite window.
+    trace = frac[0]
+    np.add(c6[0], c6[1], out=trace)
+    trace += c6[2]
+    np.isfinite(trace, out=valid)
     k_max, k_min = method.k_max_n_per_m, method.k_min_n_per_m
     s_min, span = method.sigma_min_m, method.sigma_max_m - method.sigma_min_m
     # Long axis first: descending sigma is descending lambda, the reverse of eigh's order.
