@@ -13,7 +13,7 @@ Measured in one run, on the same random session (100 Hz, L = 100):
 - end to end: ``wiggle.compute.compute_profile`` (read session .h5, compute, write profile .h5);
 - streaming: ``wiggle.method.LiveStiffness.push``, per sample (the live loop's cost);
 - memory: ``wiggle compute`` in a fresh process on a ``--rss-samples`` session (default
-  1e7), its peak RSS (``ru_maxrss`` of the child), beside the same process importing the
+  1e7), its peak RSS (``VmHWM`` of the child), beside the same process importing the
   package and doing nothing (the floor).
 
 Times are medians over ``--repeat`` runs; ratios are baseline time / our time.

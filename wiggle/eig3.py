@@ -36,8 +36,10 @@ rows whose deviatoric part is tiny, huge or exactly zero (``tr(B^2) / 2`` outsid
 ``[1e-140, 1e140]``, e.g. multiples of the identity): those are rescaled by exact powers of two
 so that no intermediate can overflow or underflow.
 
-The rows are processed in chunks of 8192, component-major (one contiguous array per matrix
-entry), with every operation a numpy ufunc writing in place into a preallocated work buffer.
+:func:`solve_components` works component-major (one contiguous array per matrix entry) in a
+work buffer the caller allocates once, every operation a numpy ufunc writing in place; the
+batch kernel (:mod:`wiggle.stiffness`) calls it on pieces of rows straight from the
+covariance. :func:`eigh3`, the row-major interface, runs it on chunks of 8192 rows.
 
 Accuracy (measured against LAPACK, errors relative to the largest absolute entry of each matrix):
 eigenvalues within a few ``1e-15``, ``V diag(w) V^T`` reproduces ``A`` to a few ``1e-15`` and
