@@ -29,11 +29,19 @@ from wiggle.rotations import quaternion_from_matrix
 
 
 def stiffness_gain(sigma: np.ndarray, method: MethodParams) -> np.ndarray:
-    """gamma(sigma), eq. 5 corrected: wiggle std. deviation (m) -> stiffness (N/m), any shape."""
-    frac = (np.asarray(sigma) - method.sigma_min_m) / (method.sigma_max_m - method.sigma_min_m)
-    return method.k_max_n_per_m - (method.k_max_n_per_m - method.k_min_n_per_m) * np.clip(
-        frac, 0.0, 1.0
-    )
+    """gamma(sigma), eq. 5 corrected: wiggle std. deviation (m) -> stiffness (N/m), any shape.
+
+    Computed as ``K_max - slope (clip(sigma, sigma_min, sigma_max) - sigma_min)`` with
+    ``slope = (K_max - K_min) / (sigma_max - sigma_min)``: exactly ``K_max`` at and below
+    sigma_min. The batch kernel and the live path do the same operations in place.
+    """
+    c = np.clip(np.asarray(sigma, dtype=np.float64), method.sigma_min_m, method.sigma_max_m)
+    return method.k_max_n_per_m - gain_slope(method) * (c - method.sigma_min_m)
+
+
+def gain_slope(method: MethodParams) -> float:
+    """(K_max - K_min) / (sigma_max - sigma_min), N/m per m: the slope of eq. 5 between its bounds."""
+    return (method.k_max_n_per_m - method.k_min_n_per_m) / (method.sigma_max_m - method.sigma_min_m)
 
 
 def compliance_semi_axes(gamma: np.ndarray, method: MethodParams) -> np.ndarray:
@@ -92,14 +100,20 @@ def batch_rows(batch: StiffnessBatch, lo: int, hi: int) -> StiffnessBatch:
     )
 
 
-def fill_warm_up(out: StiffnessBatch, method: MethodParams) -> None:
-    """Write the warm-up output into every row of ``out``: ``K = K_max I``, not valid."""
+def fill_warm_up(
+    out: StiffnessBatch, method: MethodParams, rows: slice | np.ndarray = slice(None)
+) -> None:
+    """Write the output of a window that does not exist (yet) into ``rows`` of ``out``.
+
+    ``K = K_max I`` (the robot stays stiff), spherical axes sigma_min, identity frame, not
+    valid. ``rows``: a slice or a boolean mask.
+    """
     k_max = method.k_max_n_per_m
-    out.stiffness[:] = k_max * np.eye(3)
-    out.frame[:] = np.eye(3)
-    out.gains[:] = k_max
-    out.axes[:] = method.sigma_min_m
-    out.valid[:] = False
+    out.stiffness[rows] = k_max * np.eye(3)
+    out.frame[rows] = np.eye(3)
+    out.gains[rows] = k_max
+    out.axes[rows] = method.sigma_min_m
+    out.valid[rows] = False
 
 
 def stiffness_from_covariance(
@@ -179,18 +193,15 @@ def stiffness_from_components(
     np.add(c6[0], c6[1], out=trace)
     trace += c6[2]
     np.isfinite(trace, out=valid)
-    k_max, k_min = method.k_max_n_per_m, method.k_min_n_per_m
-    s_min, span = method.sigma_min_m, method.sigma_max_m - method.sigma_min_m
+    k_max, s_min = method.k_max_n_per_m, method.sigma_min_m
     # Long axis first: descending sigma is descending lambda, the reverse of eigh's order.
     np.maximum(lam[::-1], 0.0, out=frac)
     np.sqrt(frac, out=frac)  # sigma, descending
-    np.clip(frac, s_min, s_min + span, out=frac)  # c = clip(sigma, sigma_min, sigma_max)
+    np.clip(frac, s_min, method.sigma_max_m, out=frac)  # c = clip(sigma, sigma_min, sigma_max)
     out.axes[:] = frac.T
-    # gamma (eq. 5, corrected) on the clipped sigma, where it is affine: k_max - slope (c -
-    # s_min), exactly k_max for c = sigma_min. The rule of stiffness_gain, in fewer passes.
-    slope = (k_max - k_min) / span
+    # gamma (eq. 5, corrected): stiffness_gain's operations, in place.
     np.subtract(frac, s_min, out=gains)
-    gains *= -slope
+    gains *= -gain_slope(method)
     gains += k_max
     out.gains[:] = gains.T
     # K = sum_c gamma_c v_c v_c^T = g_l I + sum_{c != l} (g_c - g_l) v_c v_c^T, with l the
@@ -221,11 +232,7 @@ def stiffness_from_components(
     np.negative(v[:, 0], out=f[:, 2])
     out.frame.reshape(n, 9)[:] = k9.T
     if not valid.all():
-        w = ~valid
-        out.stiffness[w] = k_max * np.eye(3)
-        out.frame[w] = np.eye(3)
-        out.gains[w] = k_max
-        out.axes[w] = s_min
+        fill_warm_up(out, method, ~valid)
 
 
 @dataclass(frozen=True)
@@ -256,13 +263,13 @@ def stiffness_sample(cov: tuple[float, ...] | None, method: MethodParams) -> Sti
     lam, q = np.linalg.eigh(np.array(((xx, xy, xz), (xy, yy, yz), (xz, yz, zz))))
     # Scalar arithmetic from here on: on three numbers it is several times faster than
     # numpy calls, and it is the same rule as stiffness_gain / compliance_semi_axes.
-    k_max, k_min = method.k_max_n_per_m, method.k_min_n_per_m
-    s_min, span = method.sigma_min_m, method.sigma_max_m - method.sigma_min_m
+    k_max, s_min, s_max = method.k_max_n_per_m, method.sigma_min_m, method.sigma_max_m
+    slope = gain_slope(method)
     gains, axes = [], []
     for value in lam.tolist()[::-1]:  # descending: long axis first
-        frac = min(max((math.sqrt(max(value, 0.0)) - s_min) / span, 0.0), 1.0)
-        gains.append(k_max - (k_max - k_min) * frac)
-        axes.append(s_min + span * frac)
+        c = min(max(math.sqrt(max(value, 0.0)), s_min), s_max)  # as stiffness_gain
+        gains.append(k_max - slope * (c - s_min))
+        axes.append(c)
     g = np.array(gains)
     frame = q[:, ::-1].copy()
     (a, b, c), (d, e, f), (h, i, j) = frame.tolist()
