@@ -148,12 +148,7 @@ class BlockCovariance:
             raise ValueError(f"segment of {m} samples for window {L}, at most {self.max_rows} rows")
         nb = -(-m // L)
         heads, ref = self._heads(seg, nb)
-        tail = self._tail[:, : nb - 1]
-        # Tail sums sum_{k > j} from the head sums: total - head[j], one subtraction instead of
-        # a second, reversed running sum. Both are sums over the same block, centred on its
-        # first sample, so the difference loses nothing that matters against the window's sums.
-        np.subtract(heads[:, :-1, -1:], heads[:, :-1], out=tail)
-        tail[..., -1] = 0.0  # exactly: the last sample's tail is empty
+        tail = _tails(heads[:, :-1], out=self._tail[:, : nb - 1])
         d = self._d[:, : nb - 1]
         np.subtract(ref[:, :-1, None], ref[:, 1:, None], out=d)  # r_{b-1} - r_b, along j
         whole = (nb - 1) * L == m - L
@@ -201,10 +196,15 @@ def first_window_covariance(p0: np.ndarray) -> np.ndarray:
     return cov.reshape(6)
 
 
-def _tails(heads: np.ndarray) -> np.ndarray:
-    """Tail sums ``tail[..., j] = sum_{k > j} mom[..., k]`` from head sums (as BlockCovariance)."""
-    tail = heads[..., -1:] - heads
-    tail[..., -1] = 0.0
+def _tails(heads: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """Tail sums ``tail[..., j] = sum_{k > j} mom[..., k]`` of blocks from their head sums.
+
+    ``total - head[j]``: one subtraction instead of a second, reversed running sum. Both are
+    sums over the same block, centred on its first sample, so the difference loses nothing
+    that matters against the window's own sums. Into ``out`` (same shape) when given.
+    """
+    tail = np.subtract(heads[..., -1:], heads, out=out)
+    tail[..., -1] = 0.0  # exactly: the last sample's tail is empty
     return tail
 
 
