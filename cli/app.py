@@ -5,7 +5,7 @@ from __future__ import annotations
 import typer
 
 from wiggle import __version__
-from wiggle_cli import compute, demo, export, inspect, plot, record, references, score
+from wiggle_cli import compute, demo, export, inspect, plot, presets, record, references, score
 from wiggle_cli.console import State, run_main
 
 app = typer.Typer(
@@ -44,6 +44,7 @@ app.command("inspect")(inspect.inspect)
 app.add_typer(plot.plot_app, name="plot")
 app.command("demo")(demo.demo)
 app.command("references")(references.references)
+app.add_typer(presets.presets_app, name="presets")
 
 
 def main() -> None:

@@ -10,8 +10,12 @@ import typer
 from wiggle.compute import compute_profile
 from wiggle.export import ExportOptions, export_profile
 from wiggle.output import atomic_output, check_output
-from wiggle.params import PRESETS_DIR
-from wiggle.references import dump_reference_set, first_repetitions, load_reference_set
+from wiggle.references import (
+    across_conditions,
+    dump_reference_set,
+    first_repetitions,
+    load_reference_set,
+)
 from wiggle.scoring import score_files
 from wiggle_cli.compute import print_compute_summary
 from wiggle_cli.console import fail, heading, out
@@ -19,8 +23,8 @@ from wiggle_cli.export import print_export_result
 from wiggle_cli.record import print_summary, run_record
 from wiggle_cli.score import condition_table
 
-STUDY_PARAMS = PRESETS_DIR / "study-icar2021.toml"
-STUDY_REFERENCES = PRESETS_DIR / "references" / "icar2021.toml"
+STUDY_PARAMS = "study-icar2021"
+STUDY_REFERENCES = "icar2021"
 EXPORTED = "profile-principal-1khz.csv"
 OUTPUTS = ("references.toml", "session.h5", "profile.h5", EXPORTED, EXPORTED + ".meta.json")
 
@@ -29,6 +33,14 @@ def demo(
     directory: Path = typer.Argument(Path("wiggle-demo"), help="Directory for the demo's files."),
     seed: int = typer.Option(1, "--seed", help="Seed of the simulated operator and the order."),
     force: bool = typer.Option(False, "--force", help="Overwrite the demo's files."),
+    trials: int | None = typer.Option(
+        None,
+        "--trials",
+        min=1,
+        help="Record only this many references, spread over the conditions "
+        "[default: each distinct reference once].",
+        show_default=False,
+    ),
 ) -> None:
     """Run a short simulated user study: record, compute, score, export."""
     if directory.exists() and not directory.is_dir():
@@ -38,6 +50,8 @@ def demo(
     for name in OUTPUTS:
         check_output(directory / name, force)
     refs = first_repetitions(load_reference_set(STUDY_REFERENCES))
+    if trials is not None:
+        refs = across_conditions(refs, trials)
     ref_path = directory / "references.toml"
     with atomic_output(ref_path, force) as tmp:
         tmp.write_text(dump_reference_set(refs))

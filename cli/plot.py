@@ -169,7 +169,7 @@ def scores(
     references: Path | None = typer.Option(
         None,
         "--references",
-        help="Reference-set TOML for scoring profiles/sessions \\[default: each file's own].",
+        help="Reference-set TOML or preset name for scoring profiles/sessions \\[default: each file's own].",
         show_default=False,
     ),
     metrics: str = typer.Option(

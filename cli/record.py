@@ -26,10 +26,10 @@ def record(
         "sim", "--source", help="sim | csv:PATH | udp[:HOST:PORT] | openhaptics[:DEVICE]"
     ),
     params: Path | None = typer.Option(
-        None, "--params", help="Parameter TOML (default: profiles/default.toml values)."
+        None, "--params", help="Parameter TOML or preset name, see `wiggle presets` (default: the default preset)."
     ),
     references: Path | None = typer.Option(
-        None, "--references", help="Reference set TOML: study mode."
+        None, "--references", help="Reference-set TOML or preset name (icar2021): study mode."
     ),
     seed: int | None = typer.Option(
         None, "--seed", help="Shuffle the references and seed the simulated operator."

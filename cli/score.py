@@ -54,7 +54,7 @@ def score(
     references: Path | None = typer.Option(
         None,
         "--references",
-        help="Reference-set TOML for every file (default: each file's stored references).",
+        help="Reference-set TOML or preset name for every file (default: each file's stored references).",
     ),
     orientation: str = typer.Option(
         "symmetric",

@@ -25,7 +25,7 @@ import numpy as np
 from wiggle.compute import compute_profile
 from wiggle.csv_import import Trajectory
 from wiggle.devices.sim import SimulatedOperator
-from wiggle.params import PRESETS_DIR, load_params
+from wiggle.params import load_params
 from wiggle.plots import FigureSize, plot_ellipsoids, plot_profile, plot_scores
 from wiggle.recorder import Recorder, RecordOptions
 from wiggle.references import ReferenceSet, first_repetitions, icar2021_references
@@ -58,7 +58,7 @@ def arc(t0: float, duration_s: float) -> Trajectory:
 
 def record_study(directory: Path) -> list[Path]:
     """Sessions of three simulated participants."""
-    params = load_params(PRESETS_DIR / "study-icar2021.toml")
+    params = load_params("study-icar2021")
     refs = study_references()
     sessions = []
     for seed in SEEDS:
@@ -78,7 +78,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="wiggle-readme-") as tmp:
         work = Path(tmp)
         fig3 = work / "fig3.profile.h5"
-        compute_profile(FIG3_CSV, fig3, load_params(PRESETS_DIR / "default.toml"))
+        compute_profile(FIG3_CSV, fig3, load_params("default"))
         results = [plot_profile(fig3, args.out / "profile.png", force=True, size=SIZE)]
 
         sessions = record_study(work)

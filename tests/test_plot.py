@@ -19,7 +19,7 @@ from wiggle.compute import compute_profile
 from wiggle.csv_import import Trajectory
 from wiggle.devices.sim import SimulatedOperator
 from wiggle.errors import InputError, OutputExistsError
-from wiggle.params import PRESETS_DIR, load_params
+from wiggle.params import load_params
 from wiggle.plots import (
     FigureSize,
     find_perturbation,
@@ -61,12 +61,12 @@ def files(tmp_path_factory) -> dict[str, Path]:
     profile, and its scores JSON."""
     d = tmp_path_factory.mktemp("plot-inputs")
     fig3 = d / "fig3.profile.h5"
-    compute_profile(FIG3_CSV, fig3, load_params(PRESETS_DIR / "default.toml"))
+    compute_profile(FIG3_CSV, fig3, load_params("default"))
     moving = d / "fig3-moving.profile.h5"
     line = Trajectory(np.array([0.0, 10.0]), np.array([[0.3, -0.6, 0.3], [0.6, 0.6, 0.5]]))
-    compute_profile(FIG3_CSV, moving, load_params(PRESETS_DIR / "default.toml"), line)
+    compute_profile(FIG3_CSV, moving, load_params("default"), line)
 
-    params = load_params(PRESETS_DIR / "study-icar2021.toml")
+    params = load_params("study-icar2021")
     by_id = icar2021_references(repetitions=1).by_id()
     refs = ReferenceSet(tuple(by_id[i] for i in STUDY_IDS), "icar2021")
     session = d / "P1.session.h5"

@@ -9,12 +9,12 @@ import pytest
 from wiggle.compute import compute_profile
 from wiggle.devices.base import DeviceLost, DeviceSample
 from wiggle.devices.sim import SimulatedOperator
-from wiggle.params import PRESETS_DIR, Params, load_params
+from wiggle.params import Params, load_params
 from wiggle.recorder import Recorder, RecordOptions
 from wiggle.references import first_repetitions, icar2021_references
 from wiggle.session import read_session
 
-STUDY = PRESETS_DIR / "study-icar2021.toml"
+STUDY = "study-icar2021"  # the shipped preset, by name
 
 
 class ScriptedDevice:

@@ -22,7 +22,7 @@ from scipy.spatial.transform import Rotation
 from wiggle.compute import compute_profile
 from wiggle.devices.sim import SimulatedOperator
 from wiggle.errors import InputError
-from wiggle.params import PRESETS_DIR, load_params
+from wiggle.params import load_params
 from wiggle.profile import ProfileInfo, ProfileWriter, read_profile
 from wiggle.recorder import Recorder, RecordOptions
 from wiggle.references import ReferenceSet, first_repetitions, icar2021_references
@@ -38,7 +38,7 @@ from wiggle.scoring import (
 )
 from wiggle.session import Trial
 
-STUDY = load_params(PRESETS_DIR / "study-icar2021.toml")
+STUDY = load_params("study-icar2021")
 RATE = 100.0
 
 
@@ -482,13 +482,12 @@ def test_same_participant_in_two_files_warns(tmp_path):
 def test_a_session_and_its_profile_count_once(tmp_path):
     """A profile and the session it came from are one demonstration, scored once."""
     from wiggle.devices.sim import SimulatedOperator
-    from wiggle.params import PRESETS_DIR as _P
     from wiggle.params import load_params as _load
     from wiggle.recorder import Recorder, RecordOptions
     from wiggle.references import ReferenceSet as _RS
     from wiggle.references import icar2021_references as _gen
 
-    params = _load(_P / "study-icar2021.toml")
+    params = _load("study-icar2021")
     refs = _gen(repetitions=1)
     refs = _RS(refs.references[:3], refs.name)
     session = tmp_path / "p01.h5"

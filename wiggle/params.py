@@ -34,13 +34,12 @@ from typing import Any
 import numpy as np
 
 from wiggle.errors import InputError
+from wiggle.presets import resolve
 from wiggle.toml_file import read_toml
 
 #: Device-to-base rotation of the OpenHaptics frame (x right, y up, z toward the user) for an
 #: operator facing the robot's workspace: x_d -> -y, y_d -> z, z_d -> -x. Row-major 3x3.
 TOUCH_FRAME = np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
-
-PRESETS_DIR = Path(__file__).resolve().parent.parent / "profiles"
 
 
 @dataclass(frozen=True)
@@ -154,16 +153,22 @@ class Params:
 
 
 def load_params(path: str | Path | None = None) -> Params:
-    """Load and validate a TOML parameter file; ``None`` gives ``profiles/default.toml``'s values.
+    """Load and validate a parameter file or preset; ``None`` gives the ``default`` preset's values.
+
+    Parameters
+    ----------
+    path : a TOML file, or the name of a shipped parameter preset (``"study-icar2021"``);
+        an existing file wins over a preset of the same name.
 
     Raises
     ------
     InputError
-        when the file cannot be read, is not TOML, or has an unknown or bad key.
+        when the file cannot be read, is not TOML, or has an unknown or bad key; or when a
+        bare name is no preset.
     """
     if path is None:
         return Params()
-    path = Path(path)
+    path = resolve(path, "params")
     data = read_toml(path, "parameter file")
     return _build(data, str(path), path)
 

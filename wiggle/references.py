@@ -44,6 +44,7 @@ from scipy.spatial.transform import Rotation
 
 from wiggle.errors import InputError
 from wiggle.params import MethodParams, unit_quaternion
+from wiggle.presets import resolve
 from wiggle.toml_file import read_toml
 
 #: Each plane's (first axis, second axis, normal) as the columns of a rotation, base frame:
@@ -287,14 +288,17 @@ def reference_set_from_dict(data: dict[str, Any], path: Path | None = None) -> R
 
 
 def load_reference_set(path: str | Path) -> ReferenceSet:
-    """Read and validate a reference-set TOML file.
+    """Read and validate a reference-set TOML file, or a shipped one by name (``"icar2021"``).
+
+    An existing file wins over a preset of the same name.
 
     Raises
     ------
     InputError
-        when the file cannot be read, is not TOML, or has a bad entry.
+        when the file cannot be read, is not TOML, or has a bad entry; or when a bare name is
+        no reference-set preset.
     """
-    path = Path(path)
+    path = resolve(path, "references")
     data = read_toml(path, "reference set")
     return reference_set_from_dict(data, path)
 
@@ -553,3 +557,22 @@ def first_repetitions(refs: ReferenceSet) -> ReferenceSet:
     of a set without that field), in the set's order. The short study of ``wiggle demo``."""
     kept = tuple(r for r in refs.references if r.conditions.get("repetition", 1) == 1)
     return ReferenceSet(kept, refs.name)
+
+
+def across_conditions(refs: ReferenceSet, count: int) -> ReferenceSet:
+    """At most ``count`` references, taken in turn from each condition (its ``condition``
+    field; a set without one is one condition), each condition's in the set's order.
+
+    So a short study still visits every condition: ``count = 4`` of the icar2021 set gives
+    one reference of each DoF x plane condition.
+    """
+    if count < 1:
+        raise ValueError(f"count must be at least 1, got {count}")
+    groups: dict[Any, list[Reference]] = {}
+    for ref in refs.references:
+        groups.setdefault(ref.conditions.get("condition"), []).append(ref)
+    picked: list[Reference] = []
+    for turn in range(max(len(g) for g in groups.values()) if groups else 0):
+        picked.extend(g[turn] for g in groups.values() if turn < len(g))
+    chosen = set(map(id, picked[:count]))
+    return ReferenceSet(tuple(r for r in refs.references if id(r) in chosen), refs.name)
