@@ -52,8 +52,17 @@ def installed(wheel, tmp_path_factory) -> tuple[Path, dict[str, str]]:
     venv.create(env_dir, with_pip=False)
     python = env_dir / "bin" / "python"
     res = subprocess.run(
-        [sys.executable, "-m", "pip", "--python", str(python), "install", "--no-deps", "-q"]
-        + [str(wheel)],
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "--python",
+            str(python),
+            "install",
+            "--no-deps",
+            "-q",
+            str(wheel),
+        ],
         capture_output=True,
         text=True,
         timeout=300,
@@ -66,14 +75,16 @@ def installed(wheel, tmp_path_factory) -> tuple[Path, dict[str, str]]:
 
 
 def _run(installed, args, cwd, timeout=300):
-    env_dir, env = installed
+    _, env = installed
     return subprocess.run(args, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
 
 
 def test_wheel_holds_every_module_and_preset(wheel):
     names = set(zipfile.ZipFile(wheel).namelist())
     wanted = [p.relative_to(REPO).as_posix() for p in (REPO / "wiggle").rglob("*.py")]
-    wanted += [f"wiggle_cli/{p.relative_to(REPO / 'cli').as_posix()}" for p in (REPO / "cli").rglob("*.py")]
+    wanted += [
+        f"wiggle_cli/{p.relative_to(REPO / 'cli').as_posix()}" for p in (REPO / "cli").rglob("*.py")
+    ]
     wanted += [
         f"wiggle/profiles/{p.relative_to(REPO / 'profiles').as_posix()}"
         for p in (REPO / "profiles").rglob("*")
@@ -89,7 +100,11 @@ def test_installed_wheel_runs_from_any_directory(installed, tmp_path):
     wiggle = str(env_dir / "bin" / "wiggle")
     where = _run(
         installed,
-        [str(env_dir / "bin" / "python"), "-c", "import wiggle, wiggle_cli; print(wiggle.__file__)"],
+        [
+            str(env_dir / "bin" / "python"),
+            "-c",
+            "import wiggle, wiggle_cli; print(wiggle.__file__)",
+        ],
         tmp_path,
     )
     assert where.returncode == 0, where.stderr

@@ -38,9 +38,10 @@ def test_the_checkout_reads_its_own_profiles_folder():
 
 
 def test_a_name_loads_the_same_values_as_the_file():
-    assert load_params("study-icar2021").to_dict()["method"] == load_params(
-        SHIPPED["study-icar2021"][1]
-    ).to_dict()["method"]
+    assert (
+        load_params("study-icar2021").to_dict()["method"]
+        == load_params(SHIPPED["study-icar2021"][1]).to_dict()["method"]
+    )
     by_name = load_reference_set("icar2021")
     by_path = load_reference_set(SHIPPED["icar2021"][1])
     assert [r.id for r in by_name.references] == [r.id for r in by_path.references]
@@ -56,14 +57,14 @@ def test_an_existing_path_wins_over_a_preset_name(tmp_path, monkeypatch):
 
 
 def test_kinds_do_not_mix():
-    with pytest.raises(InputError, match="no reference-set preset named 'default'.*icar2021"):
+    with pytest.raises(InputError, match=r"no reference-set preset named 'default'.*icar2021"):
         load_reference_set("default")
     with pytest.raises(InputError, match="no parameter preset named 'icar2021'"):
         load_params("icar2021")
 
 
 def test_something_that_looks_like_a_path_stays_a_path(tmp_path):
-    with pytest.raises(InputError, match="no such file$"):
+    with pytest.raises(InputError, match=r"no such file$"):
         load_params(tmp_path / "missing.toml")
     assert resolve("dir/default", "params") == Path("dir/default")
 
@@ -71,7 +72,10 @@ def test_something_that_looks_like_a_path_stays_a_path(tmp_path):
 def test_unknown_name_lists_the_names():
     with pytest.raises(InputError) as exc:
         find_preset("nope")
-    assert str(exc.value) == "no preset named 'nope' (there are: default, study-icar2021, icar2021, fig3)"
+    assert (
+        str(exc.value)
+        == "no preset named 'nope' (there are: default, study-icar2021, icar2021, fig3)"
+    )
 
 
 def test_cli_presets_lists_and_shows(wiggle, tmp_path):
@@ -80,7 +84,12 @@ def test_cli_presets_lists_and_shows(wiggle, tmp_path):
     lines = res.stdout.splitlines()
     assert lines[0].split()[:2] == ["kind", "name"]
     rows = {line.split()[1]: line.split()[0] for line in lines[1:]}
-    assert rows == {"default": "parameters", "study-icar2021": "parameters", "icar2021": "references", "fig3": "example"}
+    assert rows == {
+        "default": "parameters",
+        "study-icar2021": "parameters",
+        "icar2021": "references",
+        "fig3": "example",
+    }
 
     for name, (_, path) in SHIPPED.items():
         shown = wiggle("presets", "show", name, cwd=tmp_path)
@@ -99,7 +108,9 @@ def test_cli_options_take_names(wiggle, tmp_path):
     with h5py.File(tmp_path / "p.h5") as f:
         assert '"sigma_max_m": 0.5' in f.attrs["params"]
     bad = wiggle("compute", csv, "-o", tmp_path / "q.h5", "--params", "studyx")
-    assert_one_line_error(bad, "studyx", "no parameter preset named 'studyx'", "default, study-icar2021")
+    assert_one_line_error(
+        bad, "studyx", "no parameter preset named 'studyx'", "default, study-icar2021"
+    )
     assert not (tmp_path / "q.h5").exists()
 
 
