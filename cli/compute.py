@@ -31,7 +31,9 @@ def compute(
         None, "--jobs", "-j", min=1, help="Parallel processes (default: CPUs)."
     ),
     params: Path | None = typer.Option(
-        None, "--params", help="Parameter TOML or preset name, see `wiggle presets` (default: the session's own)."
+        None,
+        "--params",
+        help="Parameter TOML or preset name, see `wiggle presets` (default: the session's own).",
     ),
     trajectory: Path | None = typer.Option(
         None, "--trajectory", help="CSV t,x,y,z of the equilibrium point."

@@ -6,22 +6,26 @@ from pathlib import Path
 
 import typer
 from rich.table import Table
+from rich.text import Text
 
 from wiggle.describe import describe
 from wiggle_cli.console import out, warn
 
 
 def inspect(
-    file: Path = typer.Argument(..., help="Session, profile, parameters, reference set or CSV."),
+    file: Path = typer.Argument(
+        ...,
+        help="Session, profile, parameters, reference set, session CSV, export (CSV, JSON, NPZ, bag, .meta.json) or score report.",
+    ),
 ) -> None:
     """Summarise a wiggle file: format, version, sizes, time span, parameters, trials."""
     d = describe(file)
     for w in d.warnings:
         warn(w)
     version = f" v{d.format_version}" if d.format_version is not None else ""
-    table = Table(
-        title=f"{d.path} — {d.kind} ({d.format}{version})", show_header=False, title_justify="left"
-    )
+    # The title on a line of its own: a table's title wraps at the table's width.
+    out.print(Text(f"{d.path} — {d.kind} ({d.format}{version})", style="bold"), soft_wrap=True)
+    table = Table(show_header=False)
     table.add_column(style="bold")
     table.add_column()
     for label, value in d.facts:

@@ -26,7 +26,9 @@ def record(
         "sim", "--source", help="sim | csv:PATH | udp[:HOST:PORT] | openhaptics[:DEVICE]"
     ),
     params: Path | None = typer.Option(
-        None, "--params", help="Parameter TOML or preset name, see `wiggle presets` (default: the default preset)."
+        None,
+        "--params",
+        help="Parameter TOML or preset name, see `wiggle presets` (default: the default preset).",
     ),
     references: Path | None = typer.Option(
         None, "--references", help="Reference-set TOML or preset name (icar2021): study mode."

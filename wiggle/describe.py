@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from wiggle import describe_outputs as out
 from wiggle.errors import InputError
 from wiggle.h5format import sniff_format
 from wiggle.params import load_params
@@ -37,7 +38,11 @@ class Description:
 
 
 def describe(path: str | Path) -> Description:
-    """Describe a session, profile, parameter file, reference set or session CSV.
+    """Describe any file wiggle reads or writes.
+
+    Sessions and profiles (HDF5), parameter files and reference sets (TOML), session CSVs,
+    exports (CSV tables, JSON, NPZ, ROS 1 ``.bag`` files and ROS 2 bag directories) with
+    their ``.meta.json`` sidecars, and score reports (JSON, CSV).
 
     Raises
     ------
@@ -46,9 +51,20 @@ def describe(path: str | Path) -> Description:
     """
     path = Path(path)
     if path.is_dir():
-        raise InputError(path, "is a directory, not a file")
+        if (path / "metadata.yaml").is_file():
+            return _bag(path)
+        raise InputError(path, "is a directory, not a file (nor a ROS 2 bag: no metadata.yaml)")
     if not path.exists():
         raise InputError(path, "no such file")
+    suffix = path.suffix.lower()
+    if suffix == ".bag":
+        return _bag(path)
+    if suffix == ".json":
+        return _json(path)
+    if suffix == ".npz":
+        return Description(
+            path, "export", "npz", _export_version(path), tuple(out.describe_npz(path))
+        )
     fmt = sniff_format(path)
     if fmt == SESSION_FORMAT:
         return _session(path)
@@ -182,8 +198,55 @@ def _toml(path: Path) -> Description:
     )
 
 
+def _bag(path: Path) -> Description:
+    kind, facts = out.describe_bag(path)
+    return Description(path, "export", kind, None, tuple(facts))
+
+
+def _json(path: Path) -> Description:
+    data = out.read_json(path)
+    kind = out.json_kind(data)
+    if kind == "sidecar":
+        facts = out.describe_sidecar(path, data)
+        return Description(path, "export sidecar", out.EXPORT_FORMAT, _version(data), tuple(facts))
+    if kind == "export":
+        facts = out.describe_json_export(path, data)
+        return Description(path, "export", "json", _version(data["meta"]), tuple(facts))
+    if kind == "scores":
+        facts = out.describe_scores_json(path, data)
+        return Description(path, "score report", "wiggle score (JSON)", None, tuple(facts))
+    raise InputError(
+        path, "a JSON file that is neither a wiggle score report nor an export sidecar"
+    )
+
+
+def _version(meta: dict[str, Any]) -> int | None:
+    v = meta.get("format_version")
+    return v if isinstance(v, int) and not isinstance(v, bool) else None
+
+
+def _export_version(path: Path) -> int | None:
+    sidecar = path.with_name(path.name + ".meta.json")
+    if sidecar.is_file():
+        try:
+            return _version(out.read_json(sidecar))
+        except (InputError, AttributeError):
+            return None
+    return None
+
+
 def _csv(path: Path) -> Description:
     from wiggle.csv_import import load_csv_session
+
+    kind = out.csv_kind(_csv_header(path))
+    if kind in ("scores", "score summary"):
+        facts = out.describe_scores_csv(path, kind)
+        what = "per trial" if kind == "scores" else "summary"
+        return Description(path, "score report", f"wiggle score (CSV, {what})", None, tuple(facts))
+    if kind is not None and kind.startswith("export:"):
+        encoding = kind.split(":", 1)[1]
+        facts = out.describe_export_csv(path, encoding)
+        return Description(path, "export", f"csv ({encoding})", _export_version(path), tuple(facts))
 
     s = load_csv_session(path, load_params(None))
     facts = [("samples", f"{len(s)}"), *_span(s.samples.t)]
@@ -198,3 +261,15 @@ def _csv(path: Path) -> Description:
         tuple(trials_from_events(s.events)),
         s.warnings,
     )
+
+
+def _csv_header(path: Path) -> list[str]:
+    """The first line that is not a ``#`` comment, split at commas (empty if unreadable)."""
+    try:
+        with path.open(encoding="utf-8-sig") as f:
+            for line in f:
+                if line.strip() and not line.startswith("#"):
+                    return [c.strip() for c in line.strip().split(",")]
+    except (OSError, UnicodeDecodeError):
+        pass  # the session-CSV reader gives the one-line error
+    return []

@@ -26,6 +26,8 @@ class InputError(WiggleError):
     def __init__(self, path: str | Path | None, message: str, where: str | None = None) -> None:
         self.path = None if path is None else Path(path)
         self.where = where
+        # One line, whatever a library's message carried (YAML and HDF5 errors span several).
+        message = " ".join(line.strip() for line in message.splitlines() if line.strip())
         self.detail = message
         prefix = "" if path is None else f"{path}"
         if where:
