@@ -82,13 +82,43 @@ def report_exception(exc: BaseException) -> int:
     raise exc
 
 
+def _click_exception() -> type[Exception]:
+    # Typer re-exports click's BadParameter (vendored in typer >= 0.2x, click's own before):
+    # its base class ClickException is what every usage error derives from, in either case.
+    import typer
+
+    return next(c for c in typer.BadParameter.__mro__ if c.__name__ == "ClickException")
+
+
+_CLICK_EXCEPTION = _click_exception()
+
+
 def run_main(app: object) -> None:
-    """Run the typer app with the shared error path."""
+    """Run the typer app with the shared error path.
+
+    Usage errors are one line too, ``error: ...`` with a pointer to ``--help``, exit 2
+    (click's own rendering is a multi-line panel).
+    """
+    import typer
+
     try:
-        app()  # type: ignore[operator]
+        status = app(standalone_mode=False)  # type: ignore[operator]
     except SystemExit:
         raise
+    except _CLICK_EXCEPTION as exc:
+        ctx = getattr(exc, "ctx", None)
+        if type(exc).__name__ == "NoArgsIsHelpError" and ctx is not None:
+            out.print(ctx.get_help(), markup=False, highlight=False)
+            sys.exit(exc.exit_code)
+        hint = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
+        message = " ".join(exc.format_message().split())
+        err.print(f"error: {message}{hint}", markup=False)
+        sys.exit(exc.exit_code)
+    except typer.Abort:
+        err.print("aborted", markup=False)
+        sys.exit(1)
     except BaseException as exc:
         if State.debug:
             raise
         sys.exit(report_exception(exc))
+    sys.exit(status if isinstance(status, int) else 0)

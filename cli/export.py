@@ -18,6 +18,7 @@ from wiggle.export import (
     load_inertia,
 )
 from wiggle.export.checks import format_spans
+from wiggle.export.pipeline import format_for_output
 from wiggle_cli.console import err, out, warn
 
 
@@ -44,7 +45,13 @@ def export(
     output: Path | None = typer.Option(
         None, "-o", "--output", help="File (bag: directory) to write; not with --check-only."
     ),
-    format: Format = typer.Option(..., "--format", "-f", help="Encoding.", show_default=False),
+    format: Format | None = typer.Option(
+        None,
+        "--format",
+        "-f",
+        help="Encoding [default: from the output's suffix: .json, .npz, none = rosbag2].",
+        show_default=False,
+    ),
     rate: float | None = typer.Option(
         None, "--rate", help="Resample to this rate, Hz (default: keep the samples)."
     ),
@@ -95,8 +102,9 @@ def export(
             damping_ratio=damping_ratio, mass_kg=DEFAULT_MASS_KG if mass is None else mass
         )
     try:
+        chosen = format_for_output(output, None if format is None else format.value)
         options = ExportOptions(
-            format=format.value,
+            format=chosen,
             rate_hz=rate,
             time_scale=time_scale,
             damping=model,

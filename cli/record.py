@@ -95,6 +95,14 @@ def run_record(
     live_view: bool,
 ) -> RecordSummary:
     """Shared by ``record`` and ``demo``: build everything, run the loop, return its summary."""
+    if realtime is False and source == "sim" and duration is None and references is None:
+        # Faster than real time, a free demonstration has no end but Ctrl-C: a busy loop
+        # filling the disk. Say so before anything is opened.
+        raise typer.BadParameter(
+            "the simulated operator with --fast never stops on its own: "
+            "give --duration SECONDS or --references FILE",
+            param_hint="--fast",
+        )
     check_output(output, force)
     p = load_params(params)
     if source.startswith("openhaptics") and not p.frame_explicit:

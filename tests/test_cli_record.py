@@ -201,3 +201,24 @@ def test_demo_runs_the_whole_pipeline(tmp_path):
     assert rows.shape[1] == 14
     np.testing.assert_allclose(np.diff(rows[:, 0]), 0.001, atol=1e-9)  # 1 kHz
     assert "margin" in res.stdout
+
+
+def test_fast_sim_without_an_end_is_a_usage_error(tmp_path):
+    out = tmp_path / "s.h5"
+    res = subprocess.run(
+        [WIGGLE, "record", "-o", str(out), "--fast"], capture_output=True, text=True, timeout=60
+    )
+    assert res.returncode == 2, res
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: ")
+    assert "--duration" in lines[0] and "--references" in lines[0] and "--fast" in lines[0]
+    assert not out.exists()
+    # Either one ends it.
+    ok = subprocess.run(
+        [WIGGLE, "record", "-o", str(out), "--fast", "--duration", "2"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert ok.returncode == 0, ok.stderr
+    assert len(read_session(out)) == 201

@@ -259,3 +259,50 @@ def test_fig3_end_to_end_passes_for_franka(tmp_path):
     assert meta["samples"]["warmup_samples"] > 0  # warm-up kept by default
     assert meta["time"]["output_rate_hz"] == 1000.0
     assert "usually runs" not in res.output  # 1 kHz is franka's rate
+
+
+def one_usage_line(proc, *needles):
+    assert proc.returncode == 2, (proc.returncode, proc.stdout, proc.stderr)
+    lines = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1, proc.stderr
+    assert lines[0].startswith("error: ") and "Traceback" not in proc.stderr
+    for n in needles:
+        assert n in lines[0], (n, lines[0])
+
+
+@pytest.mark.parametrize(
+    ("name", "fmt", "needles"),
+    [
+        ("x.csv", "npz", ("npz writes .npz", "x.csv")),
+        ("x.npz", "matrix", ("matrix writes .csv", "x.npz")),
+        ("x.json", "rosbag2", ("rosbag2 writes a directory",)),
+        ("bag", "json", ("json writes .json", "no suffix", "rosbag2 would")),
+        ("x.h5", "principal", ("principal writes .csv",)),
+    ],
+)
+def test_suffix_contradicting_format_is_a_usage_error(tmp_path, name, fmt, needles):
+    src = smooth_profile(tmp_path / "s.h5", n=40)
+    proc = run_cli(src, "-o", tmp_path / name, "--format", fmt)
+    one_usage_line(proc, "--format", *needles)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.h5"]
+
+
+@pytest.mark.parametrize(
+    ("name", "fmt"), [("k.json", "json"), ("k.npz", "npz"), ("kbag", "rosbag2")]
+)
+def test_format_follows_from_the_suffix(tmp_path, name, fmt):
+    src = smooth_profile(tmp_path / "s.h5", n=40)
+    res = invoke(src, "-o", tmp_path / name)
+    assert res.exit_code == 0, res.output
+    sidecar = tmp_path / ("kbag/wiggle.meta.json" if fmt == "rosbag2" else name + ".meta.json")
+    assert json.loads(sidecar.read_text())["encoding"] == fmt
+
+
+def test_no_format_and_an_ambiguous_suffix(tmp_path):
+    src = smooth_profile(tmp_path / "s.h5", n=40)
+    one_usage_line(run_cli(src, "-o", tmp_path / "k.csv"), "matrix, principal, diagonal")
+    one_usage_line(run_cli(src, "-o", tmp_path / "k.txt"), "no format writes .txt")
+    one_usage_line(run_cli(src, "--check-only"), "give the format")
+    # A suffix wiggle does not know is the user's business when the format is given.
+    assert invoke(src, "-o", tmp_path / "k.txt", "--format", "matrix").exit_code == 0
+    assert (tmp_path / "k.txt").read_text().startswith("t,x,y,z,k_xx")

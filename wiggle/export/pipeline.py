@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -48,6 +49,11 @@ from wiggle.params import Params
 from wiggle.profile import Profile
 
 FORMATS = ("matrix", "principal", "diagonal", "json", "npz", "rosbag2")
+#: The output suffix each format writes ("" = a directory, the ROS 2 bag).
+SUFFIXES = {"matrix": ".csv", "principal": ".csv", "diagonal": ".csv", "json": ".json"}
+SUFFIXES |= {"npz": ".npz", "rosbag2": ""}
+#: Suffixes wiggle knows: an output ending in one of these must be what the format writes.
+KNOWN_SUFFIXES = {*SUFFIXES.values(), ".h5", ".hdf5", ".toml", ".bag", ".db3", ".mcap"} - {""}
 #: Encodings that carry the principal frame.
 FRAME_FORMATS = ("principal", "json", "npz")
 #: Default rotational stiffness of the bag's 6x6 matrices, N·m/rad (libfranka's example: 10).
@@ -57,6 +63,40 @@ DIAGONAL_RTOL = 1e-9
 #: Warn when the per-axis projection of D drops more than this share of it (an inertia that
 #: couples the axes); below it the loss is rounding of near-degenerate frames.
 DAMPING_OFFAXIS_WARN = 1e-6
+
+
+def format_for_output(output: str | Path | None, format: str | None) -> str:
+    """The export format: ``format``, checked against the output's suffix, or the one format
+    the suffix names (``.json``, ``.npz``; no suffix: ``rosbag2``, a directory).
+
+    Raises
+    ------
+    ValueError
+        ``"--format: ..."`` when the suffix contradicts ``format`` (``x.csv`` with ``npz``),
+        or when no format is given and the suffix names none or several (``.csv``).
+    """
+    suffix = "" if output is None else Path(output).suffix.lower()
+    fits = [f for f in FORMATS if SUFFIXES[f] == suffix]
+    if format is not None:
+        if format not in FORMATS:
+            raise ValueError(f"--format: expected one of {', '.join(FORMATS)}, got {format!r}")
+        if output is not None and suffix in KNOWN_SUFFIXES | {""} and format not in fits:
+            wanted = SUFFIXES[format] or "a directory name without a suffix"
+            raise ValueError(
+                f"--format: {format} writes {wanted}, but the output {output} ends in "
+                f"{suffix or 'no suffix'}" + (f" ({' or '.join(fits)} would)" if fits else "")
+            )
+        return format
+    if output is None:
+        raise ValueError("--format: give the format (there is no output to take it from)")
+    if len(fits) == 1:
+        return fits[0]
+    if fits:
+        raise ValueError(f"--format: {suffix} fits {', '.join(fits)}; give one of them")
+    raise ValueError(
+        f"--format: no format writes {suffix} files (.csv: matrix, principal, diagonal; "
+        ".json: json; .npz: npz; a directory without suffix: rosbag2)"
+    )
 
 
 @dataclass(frozen=True)
