@@ -171,9 +171,13 @@ def test_udp_device_that_disappears_stops_with_session_kept(tmp_path):
     s = read_session(out)
     assert s.info.complete and len(s) > 50
     assert s.info.source == f"udp://127.0.0.1:{port}"
-    # the error says from when the rows only repeat the last packet: about the 1 s timeout
+    # the session ends at the last new packet: the rows that repeated it until the 1 s
+    # timeout are not measurements and are not stored (the error says how many)
     t_fresh = float(lines[0].split("last new sample at t = ")[1].split(" s")[0])
-    assert s.samples.t[-1] - 1.5 < t_fresh < s.samples.t[-1]
+    assert s.samples.t[-1] == pytest.approx(t_fresh, abs=5e-4)
+    held = int(lines[0].split(" rows after it")[0].rsplit(" ", 1)[-1])
+    assert 80 <= held <= 110  # ~1 s at 100 Hz
+    assert np.all(np.any(np.diff(s.samples.device[-20:], axis=0) != 0, axis=1))
     # the sine on x reached the session: device deviation amplitude ~ 2 cm
     assert 0.015 < np.abs(s.samples.device[:, 0]).max() < 0.025
     # the last force the recorder sent restored toward zero (opposite to the deviation)

@@ -160,6 +160,64 @@ def test_device_lost_keeps_the_session_and_sends_zero(tmp_path):
     assert len(s) == 120 and s.info.complete
 
 
+class HoldingDevice(ScriptedDevice):
+    """A live-like source: a new sample per read while ``fresh[k]``, else the last one again
+    (same seq), as a UDP bridge or a stalled servo loop looks; lost after the last read."""
+
+    def __init__(self, positions: np.ndarray, fresh: np.ndarray) -> None:
+        super().__init__(positions, np.zeros(len(positions), dtype=np.uint32))
+        self.fresh = fresh
+        self.i = -1
+
+    def read(self, t: float) -> DeviceSample:
+        if self.k >= len(self.fresh):
+            raise DeviceLost("no packet for 1.0 s")
+        if self.fresh[self.k] or self.i < 0:
+            self.i += 1
+        self.k += 1
+        return DeviceSample(self.positions[self.i], 0, self.i)
+
+    def finished(self, t: float) -> bool:
+        return False
+
+
+@pytest.mark.parametrize("flush_interval_s", [0.0, 0.5])
+def test_rows_repeating_a_lost_device_are_not_stored(tmp_path, flush_interval_s):
+    rng = np.random.default_rng(3)
+    n_new, n_held = 260, 100  # 100 held rows: the UDP source's 1 s timeout at 100 Hz
+    positions = rng.normal(scale=0.02, size=(n_new, 3))
+    fresh = np.ones(n_new + n_held, dtype=bool)
+    fresh[120:125] = False  # a short hold mid-stream: those rows stay (the operator felt them)
+    fresh[n_new + 5 :] = False  # the last new sample, then only repeats until the loss
+    dev = HoldingDevice(positions, fresh)
+    options = RecordOptions(realtime=False, flush_interval_s=flush_interval_s)
+    lossy = tmp_path / "lossy.h5"
+    summary = Recorder(dev, Params(), lossy, options=options).run()
+    assert summary.device_lost and "95 rows after it" in summary.stop_reason
+    s = read_session(lossy)
+    last_fresh = n_new + 5 - 1
+    assert len(s) == last_fresh + 1 and summary.samples == len(s)
+    assert summary.duration_s == pytest.approx(s.samples.t[-1])
+    # What the loop read, row by row: held rows repeat the previous device sample.
+    seen = np.cumsum(fresh[: last_fresh + 1]) - 1
+    np.testing.assert_array_equal(s.samples.device, positions[seen])
+
+    # The same samples, received without loss: a clocked source that ends after them.
+    clean = tmp_path / "clean.h5"
+    Recorder(
+        ScriptedDevice(positions[seen], np.zeros(len(seen))), Params(), clean, options=options
+    ).run()
+    compute_profile(lossy, tmp_path / "lossy.profile.h5")
+    compute_profile(clean, tmp_path / "clean.profile.h5")
+    with (
+        h5py.File(tmp_path / "lossy.profile.h5") as a,
+        h5py.File(tmp_path / "clean.profile.h5") as b,
+    ):
+        assert a["stiffness"].shape == b["stiffness"].shape
+        np.testing.assert_array_equal(a["stiffness"][()], b["stiffness"][()])
+        np.testing.assert_array_equal(a["t"][()], b["t"][()])
+
+
 def test_request_stop_ends_cleanly(tmp_path):
     src = SimulatedOperator.from_params(Params(), seed=1)
     rec = Recorder(src, Params(), tmp_path / "s.h5", options=RecordOptions(realtime=False))

@@ -131,7 +131,14 @@ class RecordSummary:
 
 
 class _RowBuffer:
-    """Preallocated rows between flushes."""
+    """Preallocated rows between flushes.
+
+    Rows ``[0, confirmed)`` are measurements; the rows after them repeat the device's last
+    new sample (a live source holds it until it gives up) and become measurements only
+    when a new sample follows. So a lost device leaves no repeated rows in the session.
+    """
+
+    _FIELDS = ("t", "device", "marker", "ee", "buttons", "stiffness", "force")
 
     def __init__(self, rows: int) -> None:
         self.t = np.empty(rows)
@@ -142,22 +149,34 @@ class _RowBuffer:
         self.stiffness = np.empty((rows, 3, 3))
         self.force = np.empty((rows, 3))
         self.n = 0
+        self.confirmed = 0
 
     @property
     def full(self) -> bool:
         return self.n == len(self.t)
 
-    def samples(self) -> Samples:
-        n = self.n
-        return Samples(
-            t=self.t[:n],
-            marker=self.marker[:n],
-            ee=self.ee[:n],
-            device=self.device[:n],
-            buttons=self.buttons[:n],
-            stiffness=self.stiffness[:n],
-            force=self.force[:n],
-        )
+    @property
+    def held(self) -> int:
+        """Rows that repeat the last new sample, not yet confirmed."""
+        return self.n - self.confirmed
+
+    def make_room(self) -> None:
+        """Double the capacity: a full buffer of held rows cannot be flushed yet."""
+        for name in self._FIELDS:
+            old = getattr(self, name)
+            new = np.empty((2 * len(old), *old.shape[1:]), dtype=old.dtype)
+            new[: self.n] = old[: self.n]
+            setattr(self, name, new)
+
+    def take_confirmed(self) -> Samples:
+        """The confirmed rows (copies); the held ones move to the front."""
+        k, n = self.confirmed, self.n
+        taken = Samples(**{name: getattr(self, name)[:k].copy() for name in self._FIELDS})
+        for name in self._FIELDS:
+            a = getattr(self, name)
+            a[: n - k] = a[k:n]
+        self.n, self.confirmed = n - k, 0
+        return taken
 
 
 class Recorder:
@@ -297,11 +316,16 @@ class Recorder:
                 try:
                     sample = self.source.read(t)
                 except DeviceLost as exc:
-                    # A live source repeats its last sample until it gives up: say from when
-                    # the rows hold no news.
-                    reason = f"device lost: {exc} (last new sample at t = {t_fresh:.3f} s)"
+                    # A live source repeats its last sample until it gives up: those rows
+                    # are no measurements, and the session ends at the last new sample.
+                    dropped, buf.n = buf.held, buf.confirmed
+                    reason = (
+                        f"device lost: {exc} (last new sample at t = {t_fresh:.3f} s; "
+                        f"the {dropped} rows after it repeated it and are not stored)"
+                    )
                     break
-                if sample.seq != last_seq:
+                fresh = sample.seq != last_seq
+                if fresh:
                     last_seq, t_fresh = sample.seq, t
                 d = np.asarray(sample.position, dtype=np.float64)
                 ee = self._ee_at(t)
@@ -323,9 +347,10 @@ class Recorder:
                     reason = f"device lost: {exc}"
                     break
 
+                if buf.full:
+                    buf.make_room()
                 i = buf.n
                 buf.t[i] = t
-                t_last = t
                 buf.device[i] = d
                 buf.marker[i] = marker
                 buf.ee[i] = ee
@@ -333,6 +358,8 @@ class Recorder:
                 buf.stiffness[i] = stiff
                 buf.force[i] = force
                 buf.n += 1
+                if fresh:
+                    buf.confirmed = buf.n
 
                 ref = refs[trial] if refs and trial < len(refs) else None
                 s_acc = o_acc = None
@@ -367,10 +394,11 @@ class Recorder:
                 prev_pressed = pressed
 
                 now = time.perf_counter()
-                if buf.full or now - last_flush >= opts.flush_interval_s:
-                    writer.append(buf.samples())
+                if buf.confirmed and (buf.full or now - last_flush >= opts.flush_interval_s):
+                    rows = buf.take_confirmed()
+                    writer.append(rows)
+                    t_last = float(rows.t[-1])
                     writer.flush()
-                    buf.n = 0
                     last_flush = now
                 k += 1
                 if on_status is not None and k % status_every == 0:
@@ -406,8 +434,12 @@ class Recorder:
         finally:
             self.source.stop()  # zero force first, whatever happened
             try:
+                # Held rows are what the operator felt until a stop that was no loss.
+                buf.confirmed = buf.n
                 if buf.n:
-                    writer.append(buf.samples())
+                    rows = buf.take_confirmed()
+                    writer.append(rows)
+                    t_last = float(rows.t[-1])
             finally:
                 writer.close(complete=True, stop_reason=reason or "error")
         period_errors = np.abs(np.asarray(periods) - dt) if opts.realtime else np.zeros(0)
