@@ -128,3 +128,10 @@ def test_across_conditions_visits_every_condition_first():
     ]
     assert len(across_conditions(refs, 6).references) == 6
     assert across_conditions(refs, 1000).references == refs.references
+
+
+def test_inspect_takes_a_preset_name(wiggle, tmp_path):
+    res = wiggle("inspect", "icar2021", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert "reference set" in res.stdout and "144" in res.stdout
+    assert_one_line_error(wiggle("inspect", "nope", cwd=tmp_path), "no preset named 'nope'")

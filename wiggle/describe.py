@@ -12,6 +12,7 @@ from wiggle import describe_outputs as out
 from wiggle.errors import InputError
 from wiggle.h5format import sniff_format
 from wiggle.params import load_params
+from wiggle.presets import resolve
 from wiggle.profile import FORMAT as PROFILE_FORMAT
 from wiggle.profile import read_profile
 from wiggle.session import FORMAT as SESSION_FORMAT
@@ -54,6 +55,7 @@ def describe(path: str | Path) -> Description:
         if (path / "metadata.yaml").is_file():
             return _bag(path)
         raise InputError(path, "is a directory, not a file (nor a ROS 2 bag: no metadata.yaml)")
+    path = resolve(path)  # a preset's name, too
     if not path.exists():
         raise InputError(path, "no such file")
     suffix = path.suffix.lower()

@@ -94,8 +94,8 @@ def find_preset(name: str, kind: Kind | None = None) -> Preset:
     raise InputError(None, f"no {what} named {name!r} (there are: {names})")
 
 
-def resolve(spec: str | Path, kind: Kind) -> Path:
-    """The file ``spec`` names: an existing path, else the preset of that name and kind.
+def resolve(spec: str | Path, kind: Kind | None = None) -> Path:
+    """The file ``spec`` names: an existing path, else the preset of that name (and kind).
 
     A ``spec`` that is neither an existing file nor a preset name is returned as a path when
     it looks like one (a folder or a suffix in it), so the reader says "no such file".
@@ -103,7 +103,7 @@ def resolve(spec: str | Path, kind: Kind) -> Path:
     Raises
     ------
     InputError
-        when ``spec`` looks like a bare name and no preset of ``kind`` has it.
+        when ``spec`` looks like a bare name and no preset (of ``kind``) has it.
     """
     path = Path(spec)
     if path.exists():
