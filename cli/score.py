@@ -111,7 +111,9 @@ def score(
     with atomic_output(output, force) as tmp:
         tmp.write_bytes(text.encode("utf-8"))
     out.print(
-        Text(f"wrote {output}: {len(report.trials)} trials of {len(report.inputs)} files"),
+        Text(
+            f"wrote {output}: {len(report.trials)} trials of {len(report.inputs)} file{'' if len(report.inputs) == 1 else 's'}"
+        ),
         soft_wrap=True,
     )
 
