@@ -76,7 +76,7 @@ def test_session_writer_round_trip(tmp_path):
     assert i.participant == "P03" and i.seed == 1234
     assert i.device_info == INFO.device_info
     assert i.complete is True
-    assert i.format_version == 1
+    assert i.format_version == 2
     assert i.software_version == wiggle.__version__
     assert dt.datetime.fromisoformat(i.created).tzinfo is not None
     assert i.params == params.to_dict()
@@ -94,7 +94,7 @@ def test_session_file_layout(tmp_path):
     write_session(path, Session(make_samples(n=50), INFO, Events(), REFS), Params())
     with h5py.File(path, "r") as f:
         assert f.attrs["format"] == "wiggle-session"
-        assert int(f.attrs["format_version"]) == 1
+        assert int(f.attrs["format_version"]) == 2
         assert json.loads(f.attrs["params"])["method"]["window_s"] == 1.0
         assert bool(f.attrs["complete"]) is True
         for name, units in (
@@ -257,7 +257,7 @@ def test_session_where_profile_expected(session_file):
 def test_newer_format_version_is_refused(tmp_path, session_file, profile_file, which):
     path = session_file if which == "session" else profile_file
     with h5py.File(path, "r+") as f:
-        f.attrs["format_version"] = np.int64(2)
+        f.attrs["format_version"] = np.int64(3)
     reader = read_session if which == "session" else read_profile
     with pytest.raises(InputError) as exc:
         reader(path)
@@ -330,7 +330,7 @@ def test_profile_round_trip_through_compute(tmp_path):
     p = read_profile(out)
     with h5py.File(out, "r") as f:
         assert f.attrs["format"] == "wiggle-profile"
-        assert int(f.attrs["format_version"]) == 1
+        assert int(f.attrs["format_version"]) == 2
         for name in ("t", "position", "stiffness", "axes", "rotation", "valid", "haptic_stiffness"):
             np.testing.assert_array_equal(getattr(p, name), f[name][()], err_msg=name)
             assert "units" in f[name].attrs

@@ -34,7 +34,7 @@ def test_inspect_session(tmp_path, wiggle):
     res = wiggle("inspect", f)
     assert res.returncode == 0, res.stderr
     out = res.stdout
-    assert "wiggle-session v1" in out
+    assert "wiggle-session v2" in out
     assert fact(out, "samples", "300")
     assert fact(out, "participant", "P07") and fact(out, "seed", "42")
     assert fact(out, "complete", "yes")
@@ -63,7 +63,7 @@ def test_inspect_profile(tmp_path, wiggle):
     res = wiggle("inspect", out)
     assert res.returncode == 0, res.stderr
     o = res.stdout
-    assert "wiggle-profile v1" in o
+    assert "wiggle-profile v2" in o
     assert fact(o, "samples", "1000")
     assert fact(o, "window", "100 samples")
     assert fact(o, "valid", "90.1 %")  # 901 of 1000 samples past warm-up

@@ -192,13 +192,21 @@ def _compute(
     pmin, pmax = np.inf, -np.inf
     n_valid = 0
     t_first = t_last = 0.0
+    # The equilibrium orientation: the given trajectory's (a trajectory replaces the
+    # session's path, orientation included), else the session's own; else unknown.
+    if trajectory is not None:
+        orientation_from = "trajectory" if trajectory.orientation is not None else None
+    else:
+        orientation_from = "session" if source.has("ee_orientation") else None
     with atomic_output(output_path, force) as tmp:
-        writer = ProfileWriter(tmp, info)
+        writer = ProfileWriter(tmp, info, orientation=orientation_from is not None)
         try:
             for start in range(0, n, chunk):
                 stop = min(start + chunk, n)
                 lead = window if start else 0
-                s = source.read(start - lead, stop, fields=())
+                s = source.read(
+                    start - lead, stop, fields=("ee_orientation",) if orientation_from else ()
+                )
                 batch = stiffness_batch(s.perturbation, window, m)
                 keep = slice(lead, None)
                 t = s.t[keep]
@@ -211,7 +219,13 @@ def _compute(
                 k = batch.stiffness[keep]
                 valid = batch.valid[keep]
                 position = trajectory.at(t) if trajectory is not None else s.ee[keep]
+                extra = {}
+                if orientation_from == "trajectory":
+                    extra["orientation"] = trajectory.orientation_at(t)
+                elif orientation_from == "session":
+                    extra["orientation"] = s.ee_orientation[keep]
                 writer.append(
+                    **extra,
                     t=t,
                     position=position,
                     stiffness=k,

@@ -10,7 +10,9 @@ blank lines are ignored. Session files use one of two column sets, plus an optio
 ``t`` is in seconds and strictly increasing. Device deviations are mapped into the base
 frame with the parameters' device frame and scale (``x_m = x + s R d``); ``units="mm"``
 reads positions in millimetres (raw OpenHaptics). Trajectory files have ``t, x, y, z``
-(base frame, metres): the equilibrium point, interpolated linearly at sample times.
+(base frame, metres): the equilibrium point, interpolated linearly at sample times; and
+optionally ``qx, qy, qz, qw``: the end-effector orientation, a quaternion (x, y, z, w) in
+the base frame, slerped at sample times.
 Any other content is an :class:`~wiggle.errors.InputError` naming the line.
 """
 
@@ -25,11 +27,13 @@ import numpy as np
 from wiggle.errors import InputError
 from wiggle.haptics import marker_from_device
 from wiggle.params import Params
+from wiggle.rotations import continuous_quaternions, slerp
 from wiggle.session import Events, Samples, Session, SessionInfo, events_from_buttons
 
 BASE_COLUMNS = ("t", "marker_x", "marker_y", "marker_z", "ee_x", "ee_y", "ee_z")
 DEVICE_COLUMNS = ("t", "dev_x", "dev_y", "dev_z")
 TRAJECTORY_COLUMNS = ("t", "x", "y", "z")
+TRAJECTORY_POSE_COLUMNS = (*TRAJECTORY_COLUMNS, "qx", "qy", "qz", "qw")
 UNIT_SCALE = {"m": 1.0, "mm": 1e-3}
 MM_SUSPICION_M = 1.0  # a device deviation beyond this, read as metres, is most likely millimetres
 MM_SUSPICION_POSITION_M = 5.0  # likewise a base-frame position: beyond any robot's reach
@@ -236,15 +240,31 @@ def load_csv_session(
 
 @dataclass(frozen=True)
 class Trajectory:
-    """An equilibrium trajectory: (M,) times in s and (M, 3) positions in m, base frame."""
+    """An equilibrium trajectory along which the stiffness is commanded.
+
+    Attributes
+    ----------
+    t : (M,) s, strictly increasing.
+    position : (M, 3) m, base frame.
+    orientation : (M, 4) unit quaternions (x, y, z, w), base frame, sign-continuous; None
+        when the file gives none (then the orientation is *unknown*, never identity).
+    path : the file it was read from.
+    """
 
     t: np.ndarray
     position: np.ndarray
     path: Path | None = None
+    orientation: np.ndarray | None = None
 
     def at(self, t: np.ndarray) -> np.ndarray:
         """(N, 3) positions linearly interpolated at times ``t`` (held at the ends)."""
         return np.column_stack([np.interp(t, self.t, self.position[:, k]) for k in range(3)])
+
+    def orientation_at(self, t: np.ndarray) -> np.ndarray | None:
+        """(N, 4) orientations (x, y, z, w) slerped at times ``t`` (held at the ends), or None."""
+        if self.orientation is None:
+            return None
+        return slerp(self.t, self.orientation, np.asarray(t, dtype=float))
 
     def covers(self, t0: float, t1: float) -> bool:
         """Whether the trajectory spans [t0, t1]."""
@@ -252,9 +272,32 @@ class Trajectory:
 
 
 def load_trajectory(path: str | Path, units: str = "m") -> Trajectory:
-    """Read a ``t, x, y, z`` trajectory CSV (base frame; metres, or millimetres with ``units="mm"``)."""
+    """Read a trajectory CSV: ``t, x, y, z`` or ``t, x, y, z, qx, qy, qz, qw``.
+
+    Positions in the base frame, metres (millimetres with ``units="mm"``); the optional
+    end-effector orientation a quaternion (x, y, z, w) in the base frame, normalised on read
+    and made sign-continuous (``q`` and ``-q`` are the same rotation).
+
+    Raises
+    ------
+    InputError
+        naming the line of a bad cell, or of a quaternion of (near) zero norm.
+    """
     path = Path(path)
-    table = read_table(path, (TRAJECTORY_COLUMNS,))
+    table = read_table(path, (TRAJECTORY_COLUMNS, TRAJECTORY_POSE_COLUMNS))
     c = table.columns
     position = np.column_stack([c["x"], c["y"], c["z"]]) * UNIT_SCALE.get(units, 1.0)
-    return Trajectory(c["t"], position, path)
+    orientation = None
+    if "qw" in c:
+        q = np.column_stack([c["qx"], c["qy"], c["qz"], c["qw"]])
+        norm = np.linalg.norm(q, axis=1)
+        bad = norm < 1e-6
+        if bad.any():
+            r = int(np.argmax(bad))
+            raise InputError(
+                path,
+                f"quaternion qx, qy, qz, qw has norm {norm[r]:.3g}; it must be a rotation",
+                f"line {table.lines[r]}",
+            )
+        orientation = continuous_quaternions(q / norm[:, None])
+    return Trajectory(c["t"], position, path, orientation)

@@ -116,6 +116,7 @@ def _session(path: Path) -> Description:
             ("seed", f"{info.seed}" if info.seed >= 0 else "—"),
             ("complete", "yes" if info.complete else "no (not closed cleanly)"),
             ("live stiffness", "yes" if r.has("stiffness") else "no"),
+            ("orientation", "yes" if r.has("ee_orientation") else "unknown (none recorded)"),
             ("events", f"{len(r.events)}"),
             ("references", f"{len(r.references.get('reference', []))}" if r.references else "—"),
             ("device", _device_summary(info.device_info)),
@@ -142,6 +143,7 @@ def _profile(path: Path) -> Description:
         ("rate", f"{p.info.rate_hz:g} Hz"),
         ("window", f"{p.info.window_samples} samples"),
         ("valid", f"{valid.mean() * 100:.1f} %" if len(p) else "—"),
+        ("orientation", "yes" if p.orientation is not None else "unknown (none recorded)"),
     ]
     if valid.any():
         diag = np.diagonal(p.stiffness[valid], axis1=1, axis2=2)

@@ -157,6 +157,21 @@ def dataset(
     return obj
 
 
+def check_unit_quaternions(
+    values: np.ndarray, path: Path, name: str, offset: int = 0, tol: float = 1e-6
+) -> None:
+    """Refuse (N, 4) quaternions whose norm is not 1 within ``tol``, naming the first bad row."""
+    norm = np.linalg.norm(values, axis=-1)
+    bad = np.abs(norm - 1.0) > tol
+    if bad.any():
+        r = int(np.argmax(bad))
+        raise InputError(
+            path,
+            f"quaternion of norm {norm[r]:.6g}, expected 1",
+            f"dataset {name}, row {offset + r}",
+        )
+
+
 def check_finite(values: np.ndarray, path: Path, name: str, offset: int = 0) -> None:
     """InputError naming the first row with a NaN or Inf."""
     bad = ~np.isfinite(values.reshape(len(values), -1)).all(axis=1)

@@ -11,6 +11,9 @@ Layout (HDF5; SI units, base frame REP-103, quaternions (x, y, z, w), matrices r
     /rotation          (N, 4)     -     principal frame (columns in the order of axes, det +1)
     /valid             (N,)       bool  false during warm-up
     /haptic_stiffness  (N, 3, 3)  N/m   K_s felt on the device, base frame
+    /orientation       (N, 4)     -     equilibrium (end-effector) orientation, quaternion
+                                        (x, y, z, w), base frame, sign-continuous; only
+                                        when known (format version 2): absent = unknown
     /trials/           trial, t_start, t_end, reference   (from the session's events)
     /references/       carried over from the session
 """
@@ -30,6 +33,7 @@ from wiggle.h5format import (
     attr_json,
     attr_str,
     check_finite,
+    check_unit_quaternions,
     dataset,
     open_wiggle_file,
     write_root_attrs,
@@ -37,7 +41,8 @@ from wiggle.h5format import (
 from wiggle.session import Trial, write_references
 
 FORMAT = "wiggle-profile"
-FORMAT_VERSION = 1
+#: Version 2 added ``/orientation``; version-1 files read as profiles without one.
+FORMAT_VERSION = 2
 
 # name, trailing shape, dtype, units
 PROFILE_FIELDS: tuple[tuple[str, tuple[int, ...], str, str], ...] = (
@@ -49,6 +54,8 @@ PROFILE_FIELDS: tuple[tuple[str, tuple[int, ...], str, str], ...] = (
     ("valid", (), "bool", "1"),
     ("haptic_stiffness", (3, 3), "f8", "N/m"),
 )
+#: The optional field: written only when known, never as identity.
+ORIENTATION_FIELD = ("orientation", (4,), "f8", "quaternion (x, y, z, w)")
 
 
 @dataclass(frozen=True)
@@ -80,6 +87,8 @@ class Profile:
     trials: tuple[Trial, ...] = ()
     references: dict[str, Any] | None = None
     path: Path | None = None
+    #: (N, 4) equilibrium orientation (x, y, z, w), base frame; None when unknown.
+    orientation: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.t)
@@ -93,9 +102,12 @@ class ProfileWriter:
     path : file to create.
     info : root attributes.
     chunk_rows : HDF5 chunk size in rows.
+    orientation : whether the rows carry ``orientation`` (every ``append`` then must).
     """
 
-    def __init__(self, path: str | Path, info: ProfileInfo, chunk_rows: int = 4096) -> None:
+    def __init__(
+        self, path: str | Path, info: ProfileInfo, chunk_rows: int = 4096, orientation: bool = False
+    ) -> None:
         self.path = Path(path)
         self._f = h5py.File(self.path, "w")
         f = self._f
@@ -105,7 +117,8 @@ class ProfileWriter:
         f.attrs["rate_hz"] = float(info.rate_hz)
         f.attrs["window_samples"] = np.int64(info.window_samples)
         self._ds = {}
-        for name, tail, dtype, units in PROFILE_FIELDS:
+        fields = PROFILE_FIELDS + ((ORIENTATION_FIELD,) if orientation else ())
+        for name, tail, dtype, units in fields:
             ds = f.create_dataset(
                 name, (0, *tail), dtype=dtype, maxshape=(None, *tail), chunks=(chunk_rows, *tail)
             )
@@ -115,10 +128,13 @@ class ProfileWriter:
             "quaternion (x, y, z, w), frame columns ordered as axes, det +1"
         )
         self._ds["stiffness"].attrs["frame"] = "base"
+        if orientation:
+            self._ds["orientation"].attrs["frame"] = "base"
         self.n = 0
 
     def append(self, **columns: np.ndarray) -> None:
-        """Append rows: one keyword per field of :data:`PROFILE_FIELDS`, equal lengths."""
+        """Append rows: one keyword per field of :data:`PROFILE_FIELDS` (and ``orientation``
+        when the writer has it), equal lengths."""
         m = len(columns["t"])
         for name, ds in self._ds.items():
             ds.resize(self.n + m, axis=0)
@@ -171,6 +187,15 @@ def read_profile(path: str | Path) -> Profile:
             if name != "valid":
                 check_finite(values, path, f"/{name}")
             data[name] = values
+        if "orientation" in f:
+            values = dataset(f, "orientation", path, (4,))[()]
+            if len(values) != n:
+                raise InputError(
+                    path, f"has {len(values)} rows, expected {n}", "dataset /orientation"
+                )
+            check_finite(values, path, "/orientation")
+            check_unit_quaternions(values, path, "/orientation")
+            data["orientation"] = values
         info = ProfileInfo(
             source_file=attr_str(f, "source_file"),
             source_sha256=attr_str(f, "source_sha256"),

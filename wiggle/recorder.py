@@ -138,9 +138,11 @@ class _RowBuffer:
     when a new sample follows. So a lost device leaves no repeated rows in the session.
     """
 
-    _FIELDS = ("t", "device", "marker", "ee", "buttons", "stiffness", "force")
-
-    def __init__(self, rows: int) -> None:
+    def __init__(self, rows: int, orientation: bool = False) -> None:
+        self._fields = ("t", "device", "marker", "ee", "buttons", "stiffness", "force")
+        self.ee_orientation = np.empty((rows, 4)) if orientation else None
+        if orientation:
+            self._fields += ("ee_orientation",)
         self.t = np.empty(rows)
         self.device = np.empty((rows, 3))
         self.marker = np.empty((rows, 3))
@@ -162,7 +164,7 @@ class _RowBuffer:
 
     def make_room(self) -> None:
         """Double the capacity: a full buffer of held rows cannot be flushed yet."""
-        for name in self._FIELDS:
+        for name in self._fields:
             old = getattr(self, name)
             new = np.empty((2 * len(old), *old.shape[1:]), dtype=old.dtype)
             new[: self.n] = old[: self.n]
@@ -171,8 +173,8 @@ class _RowBuffer:
     def take_confirmed(self) -> Samples:
         """The confirmed rows (copies); the held ones move to the front."""
         k, n = self.confirmed, self.n
-        taken = Samples(**{name: getattr(self, name)[:k].copy() for name in self._FIELDS})
-        for name in self._FIELDS:
+        taken = Samples(**{name: getattr(self, name)[:k].copy() for name in self._fields})
+        for name in self._fields:
             a = getattr(self, name)
             a[: n - k] = a[k:n]
         self.n, self.confirmed = n - k, 0
@@ -254,6 +256,7 @@ class Recorder:
             seed=opts.seed,
             device_info={},
         )
+        has_orientation = self.trajectory is not None and self.trajectory.orientation is not None
         self.source.start()
         try:
             if not self.source.clocked:
@@ -263,12 +266,16 @@ class Recorder:
                 self.source.read(0.0)
             info = SessionInfo(**{**info.__dict__, "device_info": self.source.device_info()})
             writer = SessionWriter(
-                self.output, info, p, self.references.to_dict() if refs else None
+                self.output,
+                info,
+                p,
+                self.references.to_dict() if refs else None,
+                orientation=has_orientation,
             )
         except BaseException:
             self.source.stop()
             raise
-        buf = _RowBuffer(max(1, int(rate * min(opts.flush_interval_s, 1.0))))
+        buf = _RowBuffer(max(1, int(rate * min(opts.flush_interval_s, 1.0))), has_orientation)
         zero = np.zeros(3)
         trial = 0 if refs else -1
         trials_completed = 0
@@ -354,6 +361,8 @@ class Recorder:
                 buf.device[i] = d
                 buf.marker[i] = marker
                 buf.ee[i] = ee
+                if buf.ee_orientation is not None:
+                    buf.ee_orientation[i] = self.trajectory.orientation_at(np.array([t]))[0]
                 buf.buttons[i] = sample.buttons
                 buf.stiffness[i] = stiff
                 buf.force[i] = force

@@ -1,7 +1,9 @@
-"""Rotation matrices to quaternions, vectorised (the profile stores every frame as one).
+"""Quaternions, vectorised: from rotation matrices, sign continuity, slerp along time.
 
-Quaternions are (x, y, z, w), scipy's order, with w >= 0. Matrices are rotation matrices
-(orthonormal, det +1), row-major.
+Quaternions are (x, y, z, w), scipy's order. Matrices are rotation matrices (orthonormal,
+det +1), row-major. ``q`` and ``-q`` are the same rotation; a *sign-continuous* sequence
+picks, for each sample, the sign nearest the previous one, so that interpolation and a
+controller's filter take the short way.
 """
 
 from __future__ import annotations
@@ -60,3 +62,56 @@ def _shepperd(m: np.ndarray) -> np.ndarray:
     q /= np.sqrt((q * q).sum(axis=0))
     q *= np.where(q[3] < 0.0, -1.0, 1.0)
     return q.T
+
+
+def continuous_quaternions(q: np.ndarray) -> np.ndarray:
+    """Flip signs so that consecutive quaternions (N, 4) have a non-negative dot product and
+    the first has ``w ≥ 0``. The rotations are unchanged (q and −q are the same rotation)."""
+    q = np.array(q, dtype=float)
+    if len(q) == 0:
+        return q
+    step = np.ones(len(q))
+    step[0] = -1.0 if q[0, 3] < 0 else 1.0
+    step[1:] = np.where(np.einsum("ij,ij->i", q[1:], q[:-1]) < 0, -1.0, 1.0)
+    return q * np.cumprod(step)[:, None]
+
+
+def slerp(t_knots: np.ndarray, q_knots: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Spherical linear interpolation of unit quaternions along time, held at the ends.
+
+    Between knots ``i`` and ``i + 1`` at ``u = (t - t_i) / (t_{i+1} - t_i)``:
+    ``q = (sin((1 - u) θ) q_i + sin(u θ) q_{i+1}) / sin θ`` with ``cos θ = q_i · q_{i+1}``,
+    the second knot's sign taken so that ``θ ≤ π/2`` (the short way); the constant angular
+    velocity rotation from one knot to the next (Shoemake 1985).
+
+    Parameters
+    ----------
+    t_knots : (M,) s, strictly increasing.
+    q_knots : (M, 4) unit quaternions (x, y, z, w).
+    t : (N,) s.
+
+    Returns
+    -------
+    (N, 4) unit quaternions (x, y, z, w); a ``t`` on a knot gives that knot exactly.
+    """
+    t_knots = np.asarray(t_knots, dtype=float)
+    q_knots = continuous_quaternions(q_knots)
+    t = np.asarray(t, dtype=float)
+    if len(t_knots) == 1:
+        return np.repeat(q_knots, len(t), axis=0)
+    i = np.clip(np.searchsorted(t_knots, t, side="right") - 1, 0, len(t_knots) - 2)
+    u = np.clip((t - t_knots[i]) / (t_knots[i + 1] - t_knots[i]), 0.0, 1.0)
+    a, b = q_knots[i], q_knots[i + 1]
+    cos = np.clip(np.einsum("ij,ij->i", a, b), -1.0, 1.0)
+    theta = np.arccos(cos)
+    sin = np.sin(theta)
+    small = sin < 1e-9  # the same rotation (or nearly): the linear blend is exact enough
+    safe = np.where(small, 1.0, sin)
+    wa = np.where(small, 1.0 - u, np.sin((1.0 - u) * theta) / safe)
+    wb = np.where(small, u, np.sin(u * theta) / safe)
+    q = wa[:, None] * a + wb[:, None] * b
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    # Exact knots: u == 0 or 1 must return the stored quaternion bit for bit.
+    q[u == 0.0] = a[u == 0.0]
+    q[u == 1.0] = b[u == 1.0]
+    return q

@@ -12,6 +12,9 @@ Layout (HDF5; SI units, base frame REP-103, quaternions (x, y, z, w), matrices r
     /samples/buttons  (N,)      bitmask  bit 0 = button 1 ("done")
     /samples/stiffness(N, 3, 3) N/m      live K the operator saw and felt
     /samples/force    (N, 3)    N        feedback force sent, device frame
+    /samples/ee_orientation (N, 4) -     end-effector orientation, quaternion (x, y, z, w),
+                                         base frame, sign-continuous; only when the
+                                         trajectory gave one (format version 2)
     /events/t, /events/kind, /events/trial, /events/reference
                                          trial_start / trial_end; trials end on rising
                                          edges of button 1
@@ -40,6 +43,7 @@ from wiggle.h5format import (
     attr_str,
     check_finite,
     check_increasing,
+    check_unit_quaternions,
     dataset,
     open_wiggle_file,
     write_root_attrs,
@@ -47,7 +51,8 @@ from wiggle.h5format import (
 from wiggle.params import Params
 
 FORMAT = "wiggle-session"
-FORMAT_VERSION = 1
+#: Version 2 added ``/samples/ee_orientation``; version-1 files read as sessions without one.
+FORMAT_VERSION = 2
 
 BUTTON_DONE = 1  # bit 0: button 1 ends a trial
 _KINDS = {"f8": "fiu", "u4": "iub"}  # dtypes a reader accepts for each stored dtype
@@ -61,7 +66,10 @@ SAMPLE_FIELDS: tuple[tuple[str, tuple[int, ...], str, str, bool], ...] = (
     ("buttons", (), "u4", "bitmask", False),
     ("stiffness", (3, 3), "f8", "N/m", False),
     ("force", (3,), "f8", "N", False),
+    ("ee_orientation", (4,), "f8", "quaternion (x, y, z, w)", False),
 )
+#: Sample fields written only when known: absent is *unknown* (never zeros, never identity).
+ONLY_WHEN_KNOWN = ("ee_orientation",)
 
 
 @dataclass(frozen=True)
@@ -76,6 +84,8 @@ class Samples:
     buttons : (N,) uint32 bitmask.
     stiffness : (N, 3, 3) N/m live K, or None.
     force : (N, 3) N, device frame, or None.
+    ee_orientation : (N, 4) end-effector orientation, quaternion (x, y, z, w), base frame,
+        or None when unknown.
     """
 
     t: np.ndarray
@@ -85,6 +95,7 @@ class Samples:
     buttons: np.ndarray | None = None
     stiffness: np.ndarray | None = None
     force: np.ndarray | None = None
+    ee_orientation: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.t)
@@ -211,6 +222,10 @@ class Session:
         """Samples ``start:stop`` (the same interface as :class:`SessionReader`)."""
         return self.samples.slice(start, stop)
 
+    def has(self, name: str) -> bool:
+        """Whether the optional sample field ``name`` is present."""
+        return getattr(self.samples, name) is not None
+
 
 class SessionReader:
     """A session file opened for reading, chunk by chunk (constant memory).
@@ -300,6 +315,8 @@ class SessionReader:
             values = ds[start:stop]
             if name != "buttons":
                 check_finite(values, self.path, f"/samples/{name}", start)
+            if name == "ee_orientation":
+                check_unit_quaternions(values, self.path, f"/samples/{name}", start)
             data[name] = values
         previous = None
         if start > 0:
@@ -358,6 +375,7 @@ class SessionWriter:
     params : the resolved parameters.
     references : the reference set used, or None.
     chunk_rows : HDF5 chunk size in rows.
+    orientation : whether the samples carry ``ee_orientation`` (every batch then must).
 
     Notes
     -----
@@ -372,6 +390,7 @@ class SessionWriter:
         params: Params,
         references: dict[str, Any] | None = None,
         chunk_rows: int = 1024,
+        orientation: bool = False,
     ) -> None:
         self.path = Path(path)
         self._f = h5py.File(self.path, "w", libver="latest")
@@ -386,6 +405,8 @@ class SessionWriter:
         g = f.create_group("samples")
         self._ds = {}
         for name, tail, dtype, units, _required in SAMPLE_FIELDS:
+            if name in ONLY_WHEN_KNOWN and not orientation:
+                continue
             ds = g.create_dataset(
                 name, (0, *tail), dtype=dtype, maxshape=(None, *tail), chunks=(chunk_rows, *tail)
             )
@@ -420,6 +441,8 @@ class SessionWriter:
         for name, ds in self._ds.items():
             values = getattr(samples, name)
             if values is None:
+                if name in ONLY_WHEN_KNOWN:
+                    raise ValueError(f"samples without {name} for a session that has it")
                 values = np.zeros((m, *ds.shape[1:]), dtype=ds.dtype)
             ds.resize(self.n + m, axis=0)
             ds[self.n :] = values
@@ -468,7 +491,10 @@ class SessionWriter:
 
 def write_session(path: str | Path, session: Session, params: Params) -> None:
     """Write a whole in-memory session to ``path`` (a fresh file)."""
-    with SessionWriter(path, session.info, params, session.references) as w:
+    orientation = session.samples.ee_orientation is not None
+    with SessionWriter(
+        path, session.info, params, session.references, orientation=orientation
+    ) as w:
         w.append(session.samples)
         for t, kind, trial, ref in zip(
             session.events.t,

@@ -32,6 +32,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from wiggle.rotations import continuous_quaternions
+
 #: Eigenvalues closer than this (relative to the larger) count as equal: the frame is free.
 DEGENERATE_RTOL = 1e-9
 #: Eigenvalues closer than this (relative to the larger) are flagged as near-equal.
@@ -112,18 +114,6 @@ def track_frames(stiffness: np.ndarray) -> PrincipalFrames:
         prev = r
     quat = Rotation.from_matrix(rot).as_quat()
     return PrincipalFrames(rot, continuous_quaternions(quat), kk, near_equal)
-
-
-def continuous_quaternions(q: np.ndarray) -> np.ndarray:
-    """Flip signs so that consecutive quaternions (N, 4) have a non-negative dot product and
-    the first has ``w ≥ 0``. The rotations are unchanged (q and −q are the same rotation)."""
-    q = np.array(q, dtype=float)
-    if len(q) == 0:
-        return q
-    step = np.ones(len(q))
-    step[0] = -1.0 if q[0, 3] < 0 else 1.0
-    step[1:] = np.where(np.einsum("ij,ij->i", q[1:], q[:-1]) < 0, -1.0, 1.0)
-    return q * np.cumprod(step)[:, None]
 
 
 def _degenerate_frame(
