@@ -144,7 +144,7 @@ def test_version_1_files_still_read(tmp_path, session_file):
 
 
 def test_stored_quaternions_must_be_unit(tmp_path):
-    t_knots, _ = pose_trajectory(tmp_path / "traj.csv")
+    pose_trajectory(tmp_path / "traj.csv")
     profile = tmp_path / "p.h5"
     compute_profile(FIG3_CSV, profile, trajectory=load_trajectory(tmp_path / "traj.csv"))
     with h5py.File(profile, "r+") as f:
