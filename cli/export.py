@@ -29,6 +29,14 @@ class Format(StrEnum):
     json = "json"
     npz = "npz"
     rosbag2 = "rosbag2"
+    rosbag1 = "rosbag1"
+
+
+class LayoutName(StrEnum):
+    wiggle = "wiggle"
+    mayr = "mayr"
+    icube = "icube"
+    franka = "franka"
 
 
 class TargetName(StrEnum):
@@ -36,6 +44,9 @@ class TargetName(StrEnum):
     franka = "franka"
     kuka = "kuka"
     fzi = "fzi"
+    franka_internal = "franka-internal"
+    mayr = "mayr"
+    icube = "icube"
 
 
 def export(
@@ -49,7 +60,8 @@ def export(
         None,
         "--format",
         "-f",
-        help="Encoding [default: from the output's suffix: .json, .npz, none = rosbag2].",
+        help="Encoding [default: from the output's suffix: .json, .npz, .bag = rosbag1, "
+        "none = rosbag2].",
         show_default=False,
     ),
     rate: float | None = typer.Option(
@@ -82,7 +94,49 @@ def export(
     valid_only: bool = typer.Option(
         False, "--valid-only", help="Drop warm-up samples (default: keep them, K = K_max I)."
     ),
-    frame_id: str = typer.Option("base", "--frame-id", help="Frame the data are expressed in."),
+    frame_id: str = typer.Option(
+        "base",
+        "--frame-id",
+        help="Frame the data are expressed in: header.frame_id of bags (mayr: its root link).",
+    ),
+    orientation: str | None = typer.Option(
+        None,
+        "--orientation",
+        help="Constant end-effector orientation qx,qy,qz,qw (base frame) for the pose "
+        "\\[default: the profile's].",
+        show_default=False,
+    ),
+    layout: LayoutName = typer.Option(
+        LayoutName.wiggle, "--layout", help="Bag topics for this controller (bags only)."
+    ),
+    ros: int | None = typer.Option(
+        None,
+        "--ros",
+        min=1,
+        max=2,
+        help="ROS version of the bag: 1 (.bag file) or 2 (directory).",
+        show_default=False,
+    ),
+    namespace: str | None = typer.Option(
+        None,
+        "--namespace",
+        help="Bag topics' namespace, the controller's name \\[default: the layout's].",
+        show_default=False,
+    ),
+    start_time: str = typer.Option(
+        "now", "--start-time", help="Bag stamps start at: now, an ISO 8601 time, or 0."
+    ),
+    stiffness_frame: str = typer.Option(
+        "base",
+        "--stiffness-frame",
+        help="Write K and D in the base frame or the end-effector's (ee).",
+    ),
+    filter_time_constant: float | None = typer.Option(
+        None,
+        "--filter-time-constant",
+        help="Override the target's command filter, s (0: none) \\[default: the target's].",
+        show_default=False,
+    ),
     force: bool = typer.Option(False, "--force", help="Overwrite existing output."),
 ) -> None:
     """Export a stiffness profile for an impedance controller, after safety checks."""
@@ -101,8 +155,27 @@ def export(
         model = DampingModel(
             damping_ratio=damping_ratio, mass_kg=DEFAULT_MASS_KG if mass is None else mass
         )
+    fmt = None if format is None else format.value
+    if ros is not None:
+        wanted = f"rosbag{ros}"
+        if fmt is None:
+            fmt = wanted
+        elif fmt != wanted:
+            raise typer.BadParameter(
+                f"--ros {ros} writes {wanted}, not --format {fmt}", param_hint="--ros"
+            )
+    quaternion = None
+    if orientation is not None:
+        try:
+            quaternion = tuple(float(v) for v in orientation.split(","))
+        except ValueError:
+            quaternion = ()
+        if len(quaternion) != 4:
+            raise typer.BadParameter(
+                f"expected qx,qy,qz,qw, got {orientation!r}", param_hint="--orientation"
+            )
     try:
-        chosen = format_for_output(output, None if format is None else format.value)
+        chosen = format_for_output(output, fmt)
         options = ExportOptions(
             format=chosen,
             rate_hz=rate,
@@ -113,6 +186,12 @@ def export(
             clamp=clamp,
             frame_id=frame_id,
             valid_only=valid_only,
+            orientation=quaternion,  # type: ignore[arg-type]
+            layout=layout.value,
+            namespace=namespace,
+            start_time=start_time,
+            stiffness_frame=stiffness_frame,
+            filter_time_constant_s=filter_time_constant,
         )
     except ValueError as exc:
         name, _, message = str(exc).partition(": ")

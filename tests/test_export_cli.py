@@ -88,8 +88,8 @@ def test_clamp_makes_the_jump_exportable_and_reports_the_change(step, tmp_path):
 
 
 def test_target_bounds_refused_then_clamped(stiff, tmp_path):
-    proc = run_cli(stiff, "-o", tmp_path / "k.csv", "--format", "matrix", "--target", "franka")
-    one_error_line(proc, "bounds franka [10, 3000] N/m", "above 3000", "--clamp")
+    proc = run_cli(stiff, "-o", tmp_path / "k.csv", "--format", "matrix", "--target", "mayr")
+    one_error_line(proc, "bounds mayr [0, 1500] N/m", "above 1500", "--clamp")
     assert list(tmp_path.iterdir()) == []
     assert (
         invoke(
@@ -98,16 +98,20 @@ def test_target_bounds_refused_then_clamped(stiff, tmp_path):
         == 0
     )
     res = invoke(
-        stiff, "-o", tmp_path / "f.csv", "--format", "diagonal", "--target", "franka", "--clamp"
+        stiff, "-o", tmp_path / "f.csv", "--format", "diagonal", "--target", "kuka", "--clamp"
     )
     assert res.exit_code == 0, res.output
-    meta = json.loads((tmp_path / "f.csv.meta.json").read_text())
+    res = invoke(
+        stiff, "-o", tmp_path / "m.csv", "--format", "diagonal", "--target", "mayr", "--clamp"
+    )
+    assert res.exit_code == 0, res.output
+    meta = json.loads((tmp_path / "m.csv.meta.json").read_text())
     ec = meta["clamp"]["eigenvalue_clamp"]
-    assert ec["max_change_n_per_m"] == pytest.approx(1000.0)
-    assert ec["samples"] == 25  # 2000..4000 in 49 steps: samples above 3000
-    with open(tmp_path / "f.csv", newline="") as f:
+    assert ec["max_change_n_per_m"] == pytest.approx(2500.0)  # 4000 down to 1500
+    assert ec["samples"] == 50  # 2000..4000: every sample is above 1500
+    with open(tmp_path / "m.csv", newline="") as f:
         rows = np.array(list(csv.reader(f))[1:], dtype=float)
-    assert rows[:, 4].max() == pytest.approx(3000.0)
+    assert rows[:, 4].max() == pytest.approx(1500.0)
 
 
 def test_fzi_takes_diagonal_stiffness_only(tmp_path):
@@ -142,7 +146,9 @@ def test_check_only_writes_nothing_and_prints_verdict(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert "verdict" in proc.stdout and "pass, margin -" in proc.stdout
     assert sorted(os.listdir(tmp_path)) == before
-    res = invoke(tmp_path / "s.h5", "--check-only", "--format", "rosbag2")
+    res = invoke(
+        tmp_path / "s.h5", "--check-only", "--format", "rosbag2", "--orientation", "1,0,0,0"
+    )
     assert res.exit_code == 0 and sorted(os.listdir(tmp_path)) == before
 
 
@@ -164,12 +170,24 @@ def test_existing_output_is_not_overwritten_without_force(tmp_path):
     assert out.read_text().startswith("t,x,y,z,k_xx")
     # the bag directory likewise
     bag = tmp_path / "bag"
-    assert invoke(src, "-o", bag, "--format", "rosbag2").exit_code == 0
+    assert invoke(src, "-o", bag, "--format", "rosbag2", "--orientation", "1,0,0,0").exit_code == 0
     first = (bag / "wiggle.meta.json").read_text()
-    res = invoke(src, "-o", bag, "--format", "rosbag2")
+    res = invoke(src, "-o", bag, "--format", "rosbag2", "--orientation", "1,0,0,0")
     assert res.exit_code == 1 and "already exists" in str(res.exception)
     assert (
-        invoke(src, "-o", bag, "--format", "rosbag2", "--force", "--frame-id", "map").exit_code == 0
+        invoke(
+            src,
+            "-o",
+            bag,
+            "--format",
+            "rosbag2",
+            "--orientation",
+            "1,0,0,0",
+            "--force",
+            "--frame-id",
+            "map",
+        ).exit_code
+        == 0
     )
     assert (
         json.loads((bag / "wiggle.meta.json").read_text())["frame_id"]
@@ -239,7 +257,7 @@ def test_valid_only_drops_the_warm_up_and_time_scale_slows_down(tmp_path):
     assert meta["samples"]["warmup_samples"] == 0
 
 
-def test_fig3_end_to_end_passes_for_franka(tmp_path):
+def test_fig3_end_to_end_passes_for_mayr(tmp_path):
     prof = tmp_path / "fig3.h5"
     compute_profile(FIG3_CSV, prof)
     res = invoke(
@@ -247,18 +265,18 @@ def test_fig3_end_to_end_passes_for_franka(tmp_path):
         "-o",
         tmp_path / "fig3.csv",
         "--format",
-        "principal",
+        "diagonal",
         "--target",
-        "franka",
+        "mayr",
         "--rate",
-        "1000",
+        "500",
     )
     assert res.exit_code == 0, res.output
     meta = json.loads((tmp_path / "fig3.csv.meta.json").read_text())
     assert meta["checks"]["verdict"] == "pass"
     assert meta["samples"]["warmup_samples"] > 0  # warm-up kept by default
-    assert meta["time"]["output_rate_hz"] == 1000.0
-    assert "usually runs" not in res.output  # 1 kHz is franka's rate
+    assert meta["time"]["output_rate_hz"] == 500.0
+    assert "usually runs" not in res.output  # 500 Hz is mayr's update_frequency
 
 
 def one_usage_line(proc, *needles):
@@ -292,7 +310,7 @@ def test_suffix_contradicting_format_is_a_usage_error(tmp_path, name, fmt, needl
 )
 def test_format_follows_from_the_suffix(tmp_path, name, fmt):
     src = smooth_profile(tmp_path / "s.h5", n=40)
-    res = invoke(src, "-o", tmp_path / name)
+    res = invoke(src, "-o", tmp_path / name, "--orientation", "1,0,0,0")
     assert res.exit_code == 0, res.output
     sidecar = tmp_path / ("kbag/wiggle.meta.json" if fmt == "rosbag2" else name + ".meta.json")
     assert json.loads(sidecar.read_text())["encoding"] == fmt

@@ -192,6 +192,10 @@ def test_rosbag2_read_back(smooth, tmp_path):
         "25",
         "--damping-ratio",
         "0.7",
+        "--orientation",
+        "1,0,0,0",
+        "--start-time",
+        "0",
     )
     assert res.exit_code == 0, res.output
     prof = read_profile(smooth)
@@ -214,7 +218,7 @@ def test_rosbag2_read_back(smooth, tmp_path):
         assert msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec == stamp
         assert msg.header.frame_id == "base"
         o = msg.pose.orientation
-        assert (o.x, o.y, o.z, o.w) == (0.0, 0.0, 0.0, 1.0)
+        assert (o.x, o.y, o.z, o.w) == (1.0, 0.0, 0.0, 0.0)  # --orientation, as given
     pos = np.array(
         [
             [m.pose.position.x, m.pose.position.y, m.pose.position.z]
@@ -237,6 +241,6 @@ def test_rosbag2_read_back(smooth, tmp_path):
     )
     np.testing.assert_allclose(d6[:, 3:, 3:], np.broadcast_to(1.4 * 5.0 * np.eye(3), (n, 3, 3)))
     meta = json.loads((bag / "wiggle.meta.json").read_text())
-    assert meta["rosbag2"]["version"] == 8 and meta["rosbag2"]["storage"] == "sqlite3"
-    assert meta["rosbag2"]["rotational_damping_nms_per_rad"] == pytest.approx(7.0)
+    assert meta["bag"]["format"] == "rosbag2 version 8, sqlite3" and meta["bag"]["ros"] == 2
+    assert meta["bag"]["rotational_damping_nms_per_rad"] == pytest.approx(7.0)
     assert [p.name for p in tmp_path.iterdir()] == ["bag"]  # no temporary left beside

@@ -313,15 +313,34 @@ def test_closed_form_lambda_max_matches_eigvalsh():
 
 
 def test_targets_carry_their_figures_and_sources():
-    assert set(TARGETS) == {"generic", "franka", "kuka", "fzi"}
-    f, k, z = TARGETS["franka"], TARGETS["kuka"], TARGETS["fzi"]
-    assert (f.k_min_n_per_m, f.k_max_n_per_m, f.rate_hz) == (10.0, 3000.0, 1000.0)
+    assert set(TARGETS) == {"generic", "franka", "franka-internal", "kuka", "fzi", "mayr", "icube"}
+    f, fi, k, z = TARGETS["franka"], TARGETS["franka-internal"], TARGETS["kuka"], TARGETS["fzi"]
+    # franka_ros compliance_param.cfg (example controller) vs libfranka's internal impedance
+    assert (f.k_min_n_per_m, f.k_max_n_per_m, f.k_rot_max, f.rate_hz) == (0.0, 400.0, 30.0, 1000.0)
+    assert (fi.k_min_n_per_m, fi.k_max_n_per_m, fi.k_rot_min, fi.k_rot_max) == (
+        10.0,
+        3000.0,
+        1.0,
+        300.0,
+    )
+    assert fi.constant_only and not f.constant_only
+    assert f.command_filter.step == 0.005 and f.command_filter.tick_hz == 1000.0
     assert (k.k_min_n_per_m, k.k_max_n_per_m) == (0.0, 5000.0)
-    assert z.diagonal_only and not f.diagonal_only
+    assert z.diagonal_only and k.diagonal_only and f.diagonal_only
+    assert (z.k_min_n_per_m, z.k_max_n_per_m, z.k_rot_min, z.k_rot_max) == (
+        100.0,
+        5000.0,
+        5.0,
+        200.0,
+    )
+    assert "ComplianceController.cfg" in " ".join(z.sources)
+    m = TARGETS["mayr"]
+    assert (m.k_max_n_per_m, m.k_rot_max, m.rate_hz) == (1500.0, 100.0, 500.0)
+    assert not TARGETS["icube"].diagonal_only and TARGETS["icube"].k_max_n_per_m is None
     assert TARGETS["generic"].k_max_n_per_m is None
     assert all(t.sources for t in TARGETS.values())
     table = markdown_table()
-    assert table.count("\n") == 5 and "setCartesianImpedance" in table
+    assert table.count("\n") == len(TARGETS) + 1 and "setCartesianImpedance" in table
 
 
 def test_clamp_leaves_rounding_at_a_bound_alone():

@@ -35,7 +35,17 @@ def study(tmp_path_factory, wiggle):
     ):
         assert wiggle("score", profile, *args).returncode == 0
     for name, fmt in (("e.npz", "npz"), ("e.json", "json"), ("bag", "rosbag2")):
-        r = wiggle("export", profile, "-o", d / name, "--format", fmt, "--clamp")
+        r = wiggle(
+            "export",
+            profile,
+            "-o",
+            d / name,
+            "--format",
+            fmt,
+            "--clamp",
+            "--orientation",
+            "1,0,0,0",
+        )
         assert r.returncode == 0, r.stderr
     return d
 

@@ -20,6 +20,7 @@ import numpy as np
 
 from wiggle.errors import InputError
 from wiggle.export.encodings import COLUMNS as EXPORT_COLUMNS
+from wiggle.export.encodings import with_orientation
 
 Facts = list[tuple[str, str]]
 
@@ -62,7 +63,7 @@ def csv_kind(header: list[str]) -> str | None:
     if header[: len(SCORE_SUMMARY_HEAD)] == SCORE_SUMMARY_HEAD:
         return "score summary"
     for encoding, columns in EXPORT_COLUMNS.items():
-        if header == list(columns):
+        if header in (list(columns), with_orientation(columns)):
             return f"export:{encoding}"
     return None
 
@@ -155,7 +156,7 @@ def describe_export_csv(path: Path, encoding: str) -> Facts:
     """An export CSV table: rows, time span, and the sidecar beside it."""
     first, last, rows = None, None, 0
     with path.open(encoding="utf-8") as f:
-        next(f)
+        width = len(next(f).split(","))
         for line in f:
             if line.strip():
                 rows += 1
@@ -164,9 +165,11 @@ def describe_export_csv(path: Path, encoding: str) -> Facts:
                     first = line
     facts: Facts = [
         ("encoding", encoding),
-        ("columns", str(len(EXPORT_COLUMNS[encoding]))),
+        ("columns", str(width)),
         ("samples", f"{rows}"),
     ]
+    if width > len(EXPORT_COLUMNS[encoding]):
+        facts.append(("orientation", "yes (ee_qx, ee_qy, ee_qz, ee_qw)"))
     if first is not None and last is not None:
         try:
             t0, t1 = float(first.split(",", 1)[0]), float(last.split(",", 1)[0])

@@ -10,6 +10,11 @@ reads back to the same float64; conventions in the sidecar, not in the file):
   (:mod:`wiggle.export.frames`): ``K = R diag(k) Rᵀ``.
 * ``diagonal``  ``t, x, y, z, kx, ky, kz, dx, dy, dz`` — per-axis values in the base frame.
 
+When the equilibrium orientation is known (the profile's, or ``--orientation``), every
+table has ``ee_qx, ee_qy, ee_qz, ee_qw`` after ``x, y, z``: the end-effector orientation,
+quaternion (x, y, z, w), base frame, sign-continuous; JSON and NPZ hold it as
+``orientation (N, 4)``.
+
 Units: t s, x y z m (equilibrium point, base frame), k N/m, d N·s/m.
 
 JSON and NPZ hold the whole exported profile on the output grid: ``t (N,)``,
@@ -41,6 +46,19 @@ DIAGONAL_COLUMNS = ["t", "x", "y", "z", "kx", "ky", "kz", "dx", "dy", "dz"]
 
 CSV_FORMATS = ("matrix", "principal", "diagonal")
 COLUMNS = {"matrix": MATRIX_COLUMNS, "principal": PRINCIPAL_COLUMNS, "diagonal": DIAGONAL_COLUMNS}
+ORIENTATION_COLUMNS = ["ee_qx", "ee_qy", "ee_qz", "ee_qw"]
+
+
+def with_orientation(columns: Sequence[str]) -> list[str]:
+    """A table's columns with the orientation after ``t, x, y, z``."""
+    return [*columns[:4], *ORIENTATION_COLUMNS, *columns[4:]]
+
+
+def insert_orientation(rows: np.ndarray, orientation: np.ndarray | None) -> np.ndarray:
+    """Rows of a table with the (N, 4) orientation after column 4, or as they are (None)."""
+    if orientation is None:
+        return rows
+    return np.column_stack([rows[:, :4], orientation, rows[:, 4:]])
 
 
 def matrix_table(t: np.ndarray, position: np.ndarray, k: np.ndarray, d: np.ndarray) -> np.ndarray:

@@ -7,24 +7,31 @@ written when a check fails or when ``check_only`` is set.
 
 from __future__ import annotations
 
+import datetime as _dt
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
+
+import numpy as np
 
 from wiggle.compute import file_sha256
 from wiggle.export.checks import CheckReport, ExportRefused
 from wiggle.export.encodings import (
     COLUMNS,
+    CSV_FORMATS,
     diagonal_table,
+    insert_orientation,
     matrix_table,
     principal_table,
     profile_arrays,
+    with_orientation,
     write_csv,
     write_json,
     write_npz,
 )
-from wiggle.export.pipeline import ExportOptions, Prepared, prepare, refusal_hint
-from wiggle.export.rosbag import check_bag_output, six_by_six, write_bag
+from wiggle.export.layouts import LAYOUTS, BagSamples, layout_messages
+from wiggle.export.pipeline import ExportOptions, Prepared, prepare, refusal_hint, start_ns
+from wiggle.export.rosbag import MessageFactory, check_bag_output, write_bag
 from wiggle.export.sidecar import build_sidecar, sidecar_path
 from wiggle.output import atomic_output, check_output
 from wiggle.profile import read_profile
@@ -75,11 +82,15 @@ def export_profile(
     if not check_only:
         if out is None:
             raise ValueError("an output path is needed unless check_only")
-        if options.format == "rosbag2":
-            check_bag_output(out, force)
+        if options.ros is not None:
+            check_bag_output(out, force, options.ros)
         else:
             check_output(out, force)
             check_output(sidecar_path(out, options.format), force)
+    if options.start_time == "now":
+        # One moment for the stamps and the sidecar that states them.
+        now = _dt.datetime.now(_dt.UTC).isoformat(timespec="microseconds")
+        options = replace(options, start_time=now)
     profile = read_profile(profile_path)
     try:
         prepared = prepare(profile, options)
@@ -104,45 +115,76 @@ def write_encoded(prepared: Prepared, out: Path, meta: dict, force: bool) -> Non
     """Write ``prepared`` as its encoding to ``out`` and the sidecar ``meta`` beside/inside."""
     o = prepared.options
     s = prepared.samples
-    k, d = s.stiffness, prepared.damping
-    if o.format == "rosbag2":
-        write_bag(
-            out,
-            s.t,
-            s.position,
-            six_by_six(k, o.rotational_stiffness),
-            six_by_six(d, o.damping.rotational_damping(o.rotational_stiffness)),
-            o.frame_id,
-            meta,
-            force,
-        )
+    # Written in the stiffness frame (the base unless --stiffness-frame ee).
+    k, d = prepared.in_stiffness_frame(s.stiffness), prepared.in_stiffness_frame(prepared.damping)
+    if o.ros is not None:
+        layout = LAYOUTS[o.layout]
+        factory = MessageFactory(o.ros)
+        bag = bag_samples(prepared, k, d)
+        messages = layout_messages(layout, factory, bag)
+        write_bag(out, factory, layout.topics(o.namespace), messages, meta, force)
         return
     side = sidecar_path(out, o.format)
     # the data file is renamed into place last: a sidecar without data is the lesser harm
+    q = s.orientation
     with atomic_output(out, force) as tmp_out, atomic_output(side, force) as tmp_side:
-        if o.format == "matrix":
-            write_csv(tmp_out, COLUMNS["matrix"], matrix_table(s.t, s.position, k, d))
-        elif o.format == "diagonal":
-            write_csv(tmp_out, COLUMNS["diagonal"], diagonal_table(s.t, s.position, k, d))
-        else:
-            frames = prepared.frames
-            assert frames is not None
-            if o.format == "principal":
+        if o.format in CSV_FORMATS:
+            if o.format == "matrix":
+                rows = matrix_table(s.t, s.position, k, d)
+            elif o.format == "diagonal":
+                rows = diagonal_table(s.t, s.position, k, d)
+            else:
+                frames = prepared.frames
+                assert frames is not None
                 rows = principal_table(
                     s.t, s.position, frames.quaternion, frames.stiffness, frames.per_axis(d)
                 )
-                write_csv(tmp_out, COLUMNS["principal"], rows)
-            else:
-                arrays = profile_arrays(
-                    s.t,
-                    s.position,
-                    k,
-                    d,
-                    frames.quaternion,
-                    frames.stiffness,
-                    frames.per_axis(d),
-                    s.valid,
-                    s.haptic_stiffness,
-                )
-                (write_json if o.format == "json" else write_npz)(tmp_out, arrays, meta)
+            columns = COLUMNS[o.format] if q is None else with_orientation(COLUMNS[o.format])
+            write_csv(tmp_out, columns, insert_orientation(rows, q))
+        else:
+            frames = prepared.frames
+            assert frames is not None
+            arrays = profile_arrays(
+                s.t,
+                s.position,
+                k,
+                d,
+                frames.quaternion,
+                frames.stiffness,
+                frames.per_axis(d),
+                s.valid,
+                s.haptic_stiffness,
+            )
+            if q is not None:
+                arrays["orientation"] = q
+            (write_json if o.format == "json" else write_npz)(tmp_out, arrays, meta)
         tmp_side.write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
+
+
+def bag_stamps_ns(t: np.ndarray, start_time: str, now_ns: int | None = None) -> np.ndarray:
+    """Bag times, ns: the first sample at ``start_time`` (``"0"``: the profile's own times)."""
+    t = np.asarray(t, dtype=float)
+    start = start_ns(start_time, now_ns)
+    if start is None:
+        return np.rint(t * 1e9).astype(np.int64)
+    return start + np.rint((t - t[0]) * 1e9).astype(np.int64)
+
+
+def bag_samples(prepared: Prepared, k: np.ndarray, d: np.ndarray) -> BagSamples:
+    """What the bag layouts publish, from the checked samples (K, D as written)."""
+    o = prepared.options
+    s = prepared.samples
+    assert s.orientation is not None  # prepare refuses a pose without one
+    model = o.damping
+    return BagSamples(
+        stamps_ns=bag_stamps_ns(s.t, o.start_time),
+        position=s.position,
+        orientation=s.orientation,
+        stiffness=k,
+        damping=d,
+        inertia=model.inertia,
+        k_rot=o.rotational_stiffness,
+        d_rot=model.rotational_damping(o.rotational_stiffness),
+        j_rot=1.0,
+        frame_id=o.frame_id,
+    )

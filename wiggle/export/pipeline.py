@@ -10,20 +10,27 @@ Order of work (nothing is written until every check passed):
 3. Time scaling ``t' = F t`` (F > 1 replays slower), then resampling to ``rate_hz``
    (:mod:`wiggle.export.resample`).
 4. The stiffness the controller will execute: K itself, or ``diag K`` for the ``diagonal``
-   encoding (the lost off-diagonal share ``‖K − diag K‖_F / ‖K‖_F`` is reported).
+   encoding and the per-axis bag layouts (the lost off-diagonal share
+   ``‖K − diag K‖_F / ‖K‖_F`` is reported); with ``stiffness_frame = "ee"`` the diagonal is
+   taken in the end-effector frame (``diag(Rᵀ K R)``, R the equilibrium orientation), as a
+   controller that holds per-axis values in a moving link (FZI's ``compliance_ref_link``)
+   executes ``R diag(Rᵀ K R) Rᵀ``.
 5. ``clamp``: eigenvalue clamping to the bounds and rate limiting (:mod:`wiggle.export.clamp`).
 6. Damping from the model (:mod:`wiggle.export.damping`), projected like K for the per-axis
    encodings (``principal``: ``diag(Rᵀ D R)``; ``diagonal``: ``diag D``).
-7. The checks (:mod:`wiggle.export.checks`) on exactly what will be written.
+7. The checks (:mod:`wiggle.export.checks`) on exactly what will be written; the stability
+   check on what the controller *executes*: K and D through the target's command filter
+   (:mod:`wiggle.export.command_filter`), with the margin of the unfiltered command kept too.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from wiggle.errors import InputError
 from wiggle.export.checks import (
@@ -40,20 +47,29 @@ from wiggle.export.checks import (
     symmetry_check,
 )
 from wiggle.export.clamp import ClampReport, clamp_profile
+from wiggle.export.command_filter import CommandFilter, executed_damping_ratio, filtered
 from wiggle.export.damping import DampingModel
 from wiggle.export.frames import PrincipalFrames, track_frames
 from wiggle.export.resample import Samples, resample, time_scaled
 from wiggle.export.spd import symmetrise
+from wiggle.export.stability import StabilityResult
 from wiggle.export.targets import TARGETS, Target, get_target
 from wiggle.params import Params
 from wiggle.profile import Profile
 
-FORMATS = ("matrix", "principal", "diagonal", "json", "npz", "rosbag2")
+FORMATS = ("matrix", "principal", "diagonal", "json", "npz", "rosbag2", "rosbag1")
+#: ROS bags: a ROS 2 bag directory, a ROS 1 ``.bag`` file.
+BAG_FORMATS = ("rosbag2", "rosbag1")
+#: Encodings that send an equilibrium *pose*: a controller drives the end-effector to it,
+#: so they need a real orientation (the identity would turn a flange-down Franka by 180°).
+POSE_FORMATS = BAG_FORMATS
 #: The output suffix each format writes ("" = a directory, the ROS 2 bag).
 SUFFIXES = {"matrix": ".csv", "principal": ".csv", "diagonal": ".csv", "json": ".json"}
-SUFFIXES |= {"npz": ".npz", "rosbag2": ""}
+SUFFIXES |= {"npz": ".npz", "rosbag2": "", "rosbag1": ".bag"}
+#: The executed damping ratio may fall this far (relative) below the requested one.
+DAMPING_RATIO_RTOL = 0.05
 #: Suffixes wiggle knows: an output ending in one of these must be what the format writes.
-KNOWN_SUFFIXES = {*SUFFIXES.values(), ".h5", ".hdf5", ".toml", ".bag", ".db3", ".mcap"} - {""}
+KNOWN_SUFFIXES = {*SUFFIXES.values(), ".h5", ".hdf5", ".toml", ".db3", ".mcap"} - {""}
 #: Encodings that carry the principal frame.
 FRAME_FORMATS = ("principal", "json", "npz")
 #: Default rotational stiffness of the bag's 6x6 matrices, N·m/rad (libfranka's example: 10).
@@ -67,7 +83,8 @@ DAMPING_OFFAXIS_WARN = 1e-6
 
 def format_for_output(output: str | Path | None, format: str | None) -> str:
     """The export format: ``format``, checked against the output's suffix, or the one format
-    the suffix names (``.json``, ``.npz``; no suffix: ``rosbag2``, a directory).
+    the suffix names (``.json``, ``.npz``, ``.bag``: ``rosbag1``; no suffix: ``rosbag2``, a
+    directory).
 
     Raises
     ------
@@ -95,7 +112,7 @@ def format_for_output(output: str | Path | None, format: str | None) -> str:
         raise ValueError(f"--format: {suffix} fits {', '.join(fits)}; give one of them")
     raise ValueError(
         f"--format: no format writes {suffix} files (.csv: matrix, principal, diagonal; "
-        ".json: json; .npz: npz; a directory without suffix: rosbag2)"
+        ".json: json; .npz: npz; .bag: rosbag1; a directory without suffix: rosbag2)"
     )
 
 
@@ -114,6 +131,14 @@ class ExportOptions:
     clamp : clamp and rate-limit instead of refusing.
     frame_id : the frame the data are expressed in (sidecar; bag ``header.frame_id``).
     valid_only : drop warm-up samples.
+    orientation : a constant equilibrium orientation, unit quaternion (x, y, z, w), base
+        frame; replaces the profile's own. None: the profile's (unknown if it has none).
+    layout : the bag layout (:data:`~wiggle.export.layouts.LAYOUTS`), for bag formats.
+    namespace : the bag topics' namespace (None: the layout's default).
+    start_time : bag stamps start here: ``"now"``, an ISO 8601 time (naive = UTC), or
+        ``"0"`` (the profile's own times, from the epoch: for tests, not for robots).
+    stiffness_frame : ``"base"``, or ``"ee"``: K and D written in the end-effector frame.
+    filter_time_constant_s : override the target's command filter (0: none), s.
 
     Raises
     ------
@@ -130,6 +155,12 @@ class ExportOptions:
     clamp: bool = False
     frame_id: str = "base"
     valid_only: bool = False
+    orientation: tuple[float, float, float, float] | None = None
+    layout: str = "wiggle"
+    namespace: str | None = None
+    start_time: str = "now"
+    stiffness_frame: str = "base"
+    filter_time_constant_s: float | None = None
 
     def __post_init__(self) -> None:
         if self.format not in FORMATS:
@@ -147,6 +178,110 @@ class ExportOptions:
                 raise ValueError(f"{name}: must be a positive number, got {value:g}")
         if not self.frame_id.strip():
             raise ValueError("--frame-id: must not be empty")
+        if self.orientation is not None:
+            q = np.asarray(self.orientation, dtype=float)
+            if q.shape != (4,) or not np.all(np.isfinite(q)):
+                raise ValueError("--orientation: expected four numbers qx,qy,qz,qw")
+            norm = float(np.linalg.norm(q))
+            if abs(norm - 1.0) > 1e-6:
+                raise ValueError(f"--orientation: a unit quaternion is needed, norm is {norm:.6g}")
+            object.__setattr__(self, "orientation", tuple(float(v) for v in q / norm))
+        from wiggle.export.layouts import LAYOUTS
+
+        if self.layout not in LAYOUTS:
+            raise ValueError(f"--layout: expected one of {', '.join(LAYOUTS)}, got {self.layout!r}")
+        layout = LAYOUTS[self.layout]
+        if self.layout != "wiggle" and self.format not in BAG_FORMATS:
+            raise ValueError(f"--layout: {self.layout} is a bag layout; give a bag format")
+        ros = 1 if self.format == "rosbag1" else 2
+        if self.format in BAG_FORMATS and ros not in layout.ros:
+            raise ValueError(
+                f"--ros: {layout.description} exists for ROS {' and '.join(map(str, layout.ros))} only"
+            )
+        if self.namespace is not None and not self.namespace.startswith("/"):
+            raise ValueError(f"--namespace: must start with '/', got {self.namespace!r}")
+        start_ns(self.start_time)  # validates
+        if self.stiffness_frame not in ("base", "ee"):
+            raise ValueError(
+                f"--stiffness-frame: expected base or ee, got {self.stiffness_frame!r}"
+            )
+        if (
+            self.stiffness_frame == "ee"
+            and self.format in BAG_FORMATS
+            and self.layout in ("mayr", "franka")
+        ):
+            raise ValueError(
+                f"--stiffness-frame: {self.layout} applies its stiffness along the root frame's axes; "
+                "ee does not apply"
+            )
+        if self.filter_time_constant_s is not None and not (
+            math.isfinite(self.filter_time_constant_s) and self.filter_time_constant_s >= 0
+        ):
+            raise ValueError("--filter-time-constant: must be a number >= 0 (0: no filter)")
+
+    @property
+    def ros(self) -> int | None:
+        """The bag's ROS version (None for other formats)."""
+        return {"rosbag1": 1, "rosbag2": 2}.get(self.format)
+
+    @property
+    def diagonal(self) -> bool:
+        """Whether per-axis stiffness is written (the rest of K does not reach the robot)."""
+        from wiggle.export.layouts import LAYOUTS
+
+        if self.format == "diagonal":
+            return True
+        return self.format in BAG_FORMATS and LAYOUTS[self.layout].diagonal
+
+
+def start_ns(start_time: str, now_ns: int | None = None) -> int | None:
+    """Bag time of the first sample, ns since the epoch; None for ``"0"`` (the profile's own
+    times). ``"now"`` is the moment of the call (or ``now_ns``).
+
+    Raises
+    ------
+    ValueError
+        ``"--start-time: ..."`` for anything else than now, 0 or an ISO 8601 time.
+    """
+    import datetime as dt
+    import time
+
+    if start_time == "0":
+        return None
+    if start_time == "now":
+        return time.time_ns() if now_ns is None else now_ns
+    try:
+        when = dt.datetime.fromisoformat(start_time)
+    except ValueError:
+        raise ValueError(
+            f"--start-time: expected now, 0 or an ISO 8601 time, got {start_time!r}"
+        ) from None
+    if when.tzinfo is None:
+        when = when.replace(tzinfo=dt.UTC)
+    ns = round(when.timestamp() * 1e9)
+    if ns < 0:
+        raise ValueError(f"--start-time: {start_time} is before 1970")
+    return ns
+
+
+@dataclass(frozen=True)
+class Executed:
+    """The command filter's effect on what the robot executes.
+
+    Attributes
+    ----------
+    command_filter : the filter applied.
+    commanded : the stability result of the unfiltered command (the report holds the
+        executed one).
+    min_damping_ratio : the smallest executed modal damping ratio.
+    low_damping_spans : where it is below the requested ratio by more than
+        :data:`DAMPING_RATIO_RTOL`.
+    """
+
+    command_filter: CommandFilter
+    commanded: StabilityResult
+    min_damping_ratio: float
+    low_damping_spans: tuple[Span, ...]
 
 
 @dataclass(frozen=True)
@@ -168,6 +303,10 @@ class Prepared:
     bounds : the stiffness bounds checked.
     warmup_samples : samples with ``valid`` false in the output.
     warnings : one line each.
+    frame : (N, 3, 3) rotation base <- stiffness frame with ``stiffness_frame = "ee"``, else
+        None; ``samples.stiffness`` and ``damping`` stay in the base frame (what is checked),
+        the encoders write them in the stiffness frame.
+    executed : what the controller executes through its command filter (None: no filter).
     """
 
     samples: Samples
@@ -184,6 +323,12 @@ class Prepared:
     warmup_samples: int
     warnings: tuple[str, ...]
     options: ExportOptions
+    frame: np.ndarray | None = None
+    executed: Executed | None = None
+
+    def in_stiffness_frame(self, a: np.ndarray) -> np.ndarray:
+        """(N, 3, 3) base-frame matrices as written: in the stiffness frame."""
+        return a if self.frame is None else to_frame(a, self.frame)
 
     @property
     def near_equal_spans(self) -> tuple[Span, ...]:
@@ -226,7 +371,7 @@ def stiffness_bounds(params: Params, target: Target) -> tuple[Bound, ...]:
 
 
 def _option_checks(
-    options: ExportOptions, target: Target, offdiag: np.ndarray, t: np.ndarray
+    options: ExportOptions, target: Target, offdiag: np.ndarray, t: np.ndarray, k: np.ndarray
 ) -> list[Check]:
     checks = []
     z = options.damping.damping_ratio
@@ -239,7 +384,7 @@ def _option_checks(
                 f"--damping-ratio {z:g}",
             )
         )
-    if options.format == "rosbag2" and (
+    if options.format in BAG_FORMATS and (
         target.k_rot_min is not None or target.k_rot_max is not None
     ):
         lo, hi = target.k_rot_min or 0.0, target.k_rot_max or math.inf
@@ -251,7 +396,7 @@ def _option_checks(
                 f"--rotational-stiffness {k_rot:g} Nm/rad",
             )
         )
-    if target.diagonal_only and options.format != "diagonal":
+    if target.diagonal_only and not options.diagonal:
         bad = offdiag > DIAGONAL_RTOL
         checks.append(
             Check(
@@ -259,6 +404,22 @@ def _option_checks(
                 not bad.any(),
                 f"off-diagonal share up to {offdiag.max(initial=0.0):.3g}"
                 + (" (export --format diagonal)" if bad.any() else ""),
+                sample_spans(t, bad),
+            )
+        )
+    if target.constant_only:
+        change = np.abs(k - k[:1]).max(axis=(1, 2)) / np.abs(k[0]).max()
+        bad = change > DIAGONAL_RTOL
+        checks.append(
+            Check(
+                f"{target.name} takes one constant stiffness per motion",
+                not bad.any(),
+                f"K changes by up to {change.max(initial=0.0):.3g} of its first value"
+                + (
+                    " (it cannot be updated during a motion; use the franka target)"
+                    if bad.any()
+                    else ""
+                ),
                 sample_spans(t, bad),
             )
         )
@@ -281,6 +442,22 @@ def prepare(profile: Profile, options: ExportOptions) -> Prepared:
     target = get_target(options.target)
     model = options.damping
     n = len(profile)
+    warnings: list[str] = []
+    if options.orientation is not None:
+        orientation = np.tile(np.asarray(options.orientation), (n, 1))
+        if profile.orientation is not None:
+            warnings.append("--orientation replaces the profile's own end-effector orientation")
+    elif profile.orientation is not None:
+        orientation = np.asarray(profile.orientation, dtype=float)
+    else:
+        orientation = None
+    if orientation is None and options.format in POSE_FORMATS:
+        raise InputError(
+            path,
+            f"{options.format} sends an equilibrium pose, but the profile has no end-effector "
+            "orientation: the robot would turn to the identity orientation. Give --orientation "
+            "qx,qy,qz,qw, or compute the profile with a trajectory that has qx,qy,qz,qw",
+        )
     src = Samples(
         t=np.asarray(profile.t, dtype=float),
         position=np.asarray(profile.position, dtype=float),
@@ -288,6 +465,7 @@ def prepare(profile: Profile, options: ExportOptions) -> Prepared:
         haptic_stiffness=np.asarray(profile.haptic_stiffness, dtype=float),
         valid=np.asarray(profile.valid, dtype=bool),
         source_index=np.arange(n),
+        orientation=orientation,
     )
     source_checks = [
         *basic_checks(src.t, {"position": src.position, "stiffness": src.stiffness}),
@@ -304,7 +482,6 @@ def prepare(profile: Profile, options: ExportOptions) -> Prepared:
     # no symmetrisation: source samples are exported bit for bit (their asymmetry, if any, is
     # rounding, below the symmetry check's tolerance)
     s = time_scaled(s, options.time_scale)
-    warnings: list[str] = []
     source_rate = float(profile.info.rate_hz)
     if options.rate_hz is not None:
         scaled_rate = source_rate / options.time_scale if source_rate > 0 else 0.0
@@ -323,8 +500,24 @@ def prepare(profile: Profile, options: ExportOptions) -> Prepared:
             f"(--rate {target.rate_hz:g}, or interpolate on the robot)"
         )
 
-    offdiag = offdiagonal_share(s.stiffness)
-    k = _diagonal_part(s.stiffness) if options.format == "diagonal" else s.stiffness
+    frame = None  # (N, 3, 3) base <- stiffness frame, when it is not the base
+    if options.stiffness_frame == "ee":
+        if s.orientation is None:
+            raise InputError(
+                path,
+                "--stiffness-frame ee needs the end-effector orientation: the profile has none "
+                "(give --orientation, or compute with a trajectory that has qx,qy,qz,qw)",
+            )
+        frame = Rotation.from_quat(s.orientation).as_matrix()
+    k_framed = s.stiffness if frame is None else to_frame(s.stiffness, frame)
+    offdiag = offdiagonal_share(k_framed)
+    k = s.stiffness
+    if options.diagonal:
+        k = (
+            _diagonal_part(k_framed)
+            if frame is None
+            else from_frame(_diagonal_part(k_framed), frame)
+        )
     bounds = stiffness_bounds(params, target)
 
     clamp_report = None
@@ -347,8 +540,13 @@ def prepare(profile: Profile, options: ExportOptions) -> Prepared:
         d_axis = frames.per_axis(d)
         d_exec = symmetrise(np.einsum("nij,nj,nkj->nik", r, d_axis, r))
         offaxis = float(_share(d, d_exec).max(initial=0.0))
-    elif options.format == "diagonal":
-        d_exec = _diagonal_part(d)
+    elif options.diagonal:
+        d_framed = d if frame is None else to_frame(d, frame)
+        d_exec = (
+            _diagonal_part(d_framed)
+            if frame is None
+            else from_frame(_diagonal_part(d_framed), frame)
+        )
         offaxis = float(_share(d, d_exec).max(initial=0.0))
     else:
         d_exec = d
@@ -357,7 +555,7 @@ def prepare(profile: Profile, options: ExportOptions) -> Prepared:
             f"the inertia couples the axes: per-axis damping drops up to {offaxis:.3g} of D "
             "(use a diagonal or scalar mass for per-axis encodings)"
         )
-    out = Samples(s.t, s.position, k, s.haptic_stiffness, s.valid, s.source_index)
+    out = Samples(s.t, s.position, k, s.haptic_stiffness, s.valid, s.source_index, s.orientation)
 
     checks = basic_checks(out.t, {"position": out.position, "stiffness": k, "damping": d_exec})
     checks.append(symmetry_check(out.t, {"stiffness": k, "damping": d_exec}))
@@ -367,10 +565,42 @@ def prepare(profile: Profile, options: ExportOptions) -> Prepared:
         structural_ok = checks[-1].ok
     eig = np.linalg.eigvalsh(k)
     checks.extend(bound_check(out.t, eig, b) for b in bounds)
-    checks.extend(_option_checks(options, target, offdiag, out.t))
+    checks.extend(_option_checks(options, target, offdiag, out.t, k))
     stability = None
+    executed = None
+    command_filter = target.command_filter
+    if options.filter_time_constant_s is not None:
+        command_filter = CommandFilter.from_time_constant(
+            options.filter_time_constant_s,
+            command_filter.tick_hz if command_filter is not None else 1000.0,
+            f"--filter-time-constant {options.filter_time_constant_s:g} s",
+        )
+        if options.filter_time_constant_s == 0:
+            command_filter = None
     if structural_ok:
-        check, stability = stability_check(out.t, model.unit_mass(k), model.unit_mass(d_exec))
+        if command_filter is None:
+            check, stability = stability_check(out.t, model.unit_mass(k), model.unit_mass(d_exec))
+        else:
+            # The robot executes the filtered K and D: the check that counts is on those.
+            k_run = filtered(out.t, k, command_filter)
+            d_run = filtered(out.t, d_exec, command_filter)
+            _, commanded = stability_check(out.t, model.unit_mass(k), model.unit_mass(d_exec))
+            check, stability = stability_check(
+                out.t, model.unit_mass(k_run), model.unit_mass(d_run)
+            )
+            tau = command_filter.time_constant_s
+            check = replace(check, name=f"{check.name}, as executed (filter tau {tau:.3g} s)")
+            zeta = executed_damping_ratio(model.unit_mass(k_run), model.unit_mass(d_run))
+            low = zeta < model.damping_ratio * (1.0 - DAMPING_RATIO_RTOL)
+            executed = Executed(
+                command_filter, commanded, float(zeta.min()), sample_spans(out.t, low)
+            )
+            if low.any():
+                warnings.append(
+                    f"{target.name} filters K and D separately: the executed damping ratio falls "
+                    f"to {zeta.min():.3g} (requested {model.damping_ratio:g}) in "
+                    f"{len(executed.low_damping_spans)} span(s) (listed in the sidecar)"
+                )
         checks.append(check)
     report = CheckReport(tuple(checks), stability)
 
@@ -395,7 +625,19 @@ def prepare(profile: Profile, options: ExportOptions) -> Prepared:
         warmup_samples=int((~out.valid).sum()),
         warnings=tuple(warnings),
         options=options,
+        frame=frame,
+        executed=executed,
     )
+
+
+def to_frame(a: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """``Rᵀ A R``: (N, 3, 3) base-frame matrices in the frames whose axes are R's columns."""
+    return symmetrise(np.einsum("nji,njk,nkl->nil", r, a, r))
+
+
+def from_frame(a: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """``R A Rᵀ``: back to the base frame."""
+    return symmetrise(np.einsum("nij,njk,nlk->nil", r, a, r))
 
 
 def _share(full: np.ndarray, kept: np.ndarray) -> np.ndarray:

@@ -12,6 +12,7 @@ fraction ``w``:
   which is SPD by construction and keeps the eigenvalues within the neighbours' range (so it
   never leaves the bounds the samples respect);
 * position, linear;
+* orientation (the equilibrium pose's, when known), slerp;
 * haptic stiffness (device side, carried for json/npz only), linear: never sent to a robot,
   and robust to a degenerate haptic matrix.
 
@@ -28,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from wiggle.export.spd import expm_sym, logm_spd
+from wiggle.rotations import continuous_quaternions, slerp
 
 #: A grid point this close to a source sample, in output periods, takes the sample exactly.
 HIT_TOL = 1e-6
@@ -46,6 +48,8 @@ class Samples:
     valid : (N,) bool, false during warm-up (an interpolated sample is valid when both
         neighbours are).
     source_index : (N,) int, the source sample a point copies, or -1 when interpolated.
+    orientation : (N, 4) equilibrium orientation, quaternion (x, y, z, w), base frame,
+        sign-continuous; None when unknown.
     """
 
     t: np.ndarray
@@ -54,6 +58,7 @@ class Samples:
     haptic_stiffness: np.ndarray
     valid: np.ndarray
     source_index: np.ndarray
+    orientation: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.t)
@@ -67,6 +72,7 @@ class Samples:
             self.haptic_stiffness[mask],
             self.valid[mask],
             self.source_index[mask],
+            None if self.orientation is None else self.orientation[mask],
         )
 
 
@@ -75,7 +81,13 @@ def time_scaled(s: Samples, factor: float) -> Samples:
     if factor == 1.0:
         return s
     return Samples(
-        s.t * factor, s.position, s.stiffness, s.haptic_stiffness, s.valid, s.source_index
+        s.t * factor,
+        s.position,
+        s.stiffness,
+        s.haptic_stiffness,
+        s.valid,
+        s.source_index,
+        s.orientation,
     )
 
 
@@ -125,4 +137,8 @@ def resample(s: Samples, rate_hz: float) -> Samples:
         haptic[inter] = (1.0 - w3) * s.haptic_stiffness[ii] + w3 * s.haptic_stiffness[ii + 1]
         valid[inter] = s.valid[ii] & s.valid[ii + 1]
     source = np.where(hit >= 0, s.source_index[np.maximum(hit, 0)], -1)
-    return Samples(t_res, position, stiffness, haptic, valid, source)
+    orientation = None
+    if s.orientation is not None:
+        # slerp returns a knot exactly where a grid point takes a source sample's time
+        orientation = continuous_quaternions(slerp(t_src, s.orientation, t_res))
+    return Samples(t_res, position, stiffness, haptic, valid, source, orientation)

@@ -1,24 +1,24 @@
-"""A ROS 2 bag of the profile, written with ``rosbags`` (no ROS installation needed).
+"""ROS bags of a profile, written with ``rosbags`` (no ROS installation needed).
 
-Bag: rosbag2 format version 8 (ROS 2 Humble cannot parse version 9's metadata), sqlite3
-storage, message definitions from ``get_typestore(Stores.ROS2_HUMBLE)``. Topics, one message
-each per sample, all stamped ``header.stamp`` = bag time = the sample's output time
-(``ros2 bag play`` replays them at the recorded pace; times must be >= 0):
+ROS 2: a bag directory, rosbag2 format version 8 (ROS 2 Humble cannot parse version 9's
+metadata; Jazzy reads 8), sqlite3 storage, CDR, message definitions from
+``get_typestore(Stores.ROS2_HUMBLE)`` plus the controllers' own
+(:mod:`wiggle.export.controller_msgs`). ROS 1: one ``.bag`` file (rosbag 2.0 format),
+definitions from ``Stores.ROS1_NOETIC``, every ``std_msgs/Header.seq`` counting up per topic.
 
-* ``/wiggle/equilibrium_pose`` ``geometry_msgs/msg/PoseStamped`` — position = the
-  equilibrium point (m), ``header.frame_id`` = the frame id (default ``base``); orientation
-  is the identity quaternion (0, 0, 0, 1): the profile carries no end-effector orientation,
-  so a controller should hold its own.
-* ``/wiggle/stiffness`` ``std_msgs/msg/Float64MultiArray`` — the 6x6 Cartesian stiffness
-  ``[[K, 0], [0, k_rot I]]`` (N/m, N·m/rad), row-major, ``layout.dim`` =
-  ``[rows: size 6, stride 36, cols: size 6, stride 6]``, ``data_offset`` 0.
-* ``/wiggle/damping`` ``std_msgs/msg/Float64MultiArray`` — ``[[D, 0], [0, d_rot I]]``
-  (N·s/m, N·m·s/rad), same layout.
+Which topics and messages go in is the *layout* (:mod:`wiggle.export.layouts`); this module
+only writes them: every message is stamped ``header.stamp`` = bag time (``ros2 bag play`` /
+``rosbag play`` replay at the recorded pace), and the stamps start at ``start_ns`` (by
+default the moment of export: a stamp near 0, i.e. 1970, breaks TF lookups at the stamp).
 
-The bag is a directory: it is written into a temporary directory beside the target and
-renamed into place only when complete. The sidecar ``wiggle.meta.json`` is written *inside*
-the bag directory so that it travels with the bag and the one rename publishes both
-(``ros2 bag`` ignores files not listed in ``metadata.yaml``).
+The output appears only when complete: a bag directory is written into a temporary
+directory beside the target and renamed into place; the sidecar ``wiggle.meta.json`` is
+written *inside* it (``ros2 bag`` ignores files ``metadata.yaml`` does not list), so the one
+rename publishes both. A ROS 1 bag is a file written under a temporary name and renamed;
+its sidecar ``OUT.meta.json`` sits beside it.
+
+Conventions: SI units; quaternions (x, y, z, w); 6x6 matrices row-major in
+``Float64MultiArray.data`` with ``layout.dim = [rows: 6, stride 36; cols: 6, stride 6]``.
 """
 
 from __future__ import annotations
@@ -28,36 +28,124 @@ import json
 import os
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from wiggle.errors import InputError, OutputExistsError
+from wiggle.output import atomic_output
 
-POSE_TOPIC = "/wiggle/equilibrium_pose"
-STIFFNESS_TOPIC = "/wiggle/stiffness"
-DAMPING_TOPIC = "/wiggle/damping"
-POSE_TYPE = "geometry_msgs/msg/PoseStamped"
-ARRAY_TYPE = "std_msgs/msg/Float64MultiArray"
 SIDECAR_NAME = "wiggle.meta.json"
 BAG_VERSION = 8
 
 
-def six_by_six(translational: np.ndarray, rotational: float) -> np.ndarray:
-    """``[[A, 0], [0, rotational I]]`` for each (N, 3, 3) ``A``: (N, 6, 6)."""
+def six_by_six(translational: np.ndarray, rotational: float | np.ndarray) -> np.ndarray:
+    """``[[A, 0], [0, R]]`` for each (N, 3, 3) ``A``; ``R`` a (3, 3) matrix or ``r I``: (N, 6, 6)."""
     n = len(translational)
     out = np.zeros((n, 6, 6))
     out[:, :3, :3] = translational
-    out[:, 3:, 3:] = rotational * np.eye(3)
+    out[:, 3:, 3:] = rotational * np.eye(3) if np.ndim(rotational) == 0 else rotational
     return out
 
 
-def check_bag_output(path: Path, force: bool) -> None:
-    """Fail before any work if the bag directory exists (without ``force``) or cannot be made."""
-    if path.exists() and not force:
-        raise OutputExistsError(path)
+class MessageFactory:
+    """Builds the standard messages a layout needs, for ROS 1 or ROS 2.
+
+    Parameters
+    ----------
+    ros : 1 or 2.
+    """
+
+    def __init__(self, ros: int) -> None:
+        from rosbags.typesys import Stores, get_typestore
+
+        from wiggle.export.controller_msgs import register_icube
+
+        self.ros = ros
+        self.store = get_typestore(Stores.ROS1_NOETIC if ros == 1 else Stores.ROS2_HUMBLE)
+        if ros == 2:
+            register_icube(self.store)
+        self.types = self.store.types
+        t = self.types
+        self._layout = t["std_msgs/msg/MultiArrayLayout"](
+            dim=[
+                t["std_msgs/msg/MultiArrayDimension"](label="rows", size=6, stride=36),
+                t["std_msgs/msg/MultiArrayDimension"](label="cols", size=6, stride=6),
+            ],
+            data_offset=0,
+        )
+
+    def time(self, ns: int) -> Any:
+        sec, nanosec = divmod(int(ns), 1_000_000_000)
+        return self.types["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec)
+
+    def header(self, ns: int, frame_id: str, seq: int = 0) -> Any:
+        h = self.types["std_msgs/msg/Header"]
+        if self.ros == 1:
+            return h(seq=seq, stamp=self.time(ns), frame_id=frame_id)
+        return h(stamp=self.time(ns), frame_id=frame_id)
+
+    def vector3(self, v: np.ndarray) -> Any:
+        x, y, z = (float(a) for a in v)
+        return self.types["geometry_msgs/msg/Vector3"](x=x, y=y, z=z)
+
+    def pose(self, position: np.ndarray, quaternion: np.ndarray) -> Any:
+        t = self.types
+        x, y, z = (float(a) for a in position)
+        qx, qy, qz, qw = (float(a) for a in quaternion)
+        return t["geometry_msgs/msg/Pose"](
+            position=t["geometry_msgs/msg/Point"](x=x, y=y, z=z),
+            orientation=t["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw),
+        )
+
+    def pose_stamped(self, header: Any, position: np.ndarray, quaternion: np.ndarray) -> Any:
+        return self.types["geometry_msgs/msg/PoseStamped"](
+            header=header, pose=self.pose(position, quaternion)
+        )
+
+    def wrench(self, force: np.ndarray, torque: np.ndarray) -> Any:
+        return self.types["geometry_msgs/msg/Wrench"](
+            force=self.vector3(force), torque=self.vector3(torque)
+        )
+
+    def wrench_stamped(self, header: Any, force: np.ndarray, torque: np.ndarray) -> Any:
+        return self.types["geometry_msgs/msg/WrenchStamped"](
+            header=header, wrench=self.wrench(force, torque)
+        )
+
+    def matrix6(self, m: np.ndarray) -> Any:
+        """A 6x6 matrix as ``Float64MultiArray``, row-major."""
+        data = np.ascontiguousarray(m, dtype=np.float64).reshape(36)
+        return self.types["std_msgs/msg/Float64MultiArray"](layout=self._layout, data=data)
+
+    def serialize(self, msg: Any, msgtype: str) -> bytes:
+        if self.ros == 1:
+            return self.store.serialize_ros1(msg, msgtype)
+        return self.store.serialize_cdr(msg, msgtype)
+
+
+@dataclass(frozen=True)
+class BagTopic:
+    """A topic of a layout: its name and message type (``pkg/msg/Name``)."""
+
+    name: str
+    msgtype: str
+
+
+def bag_sidecar_path(path: Path, ros: int) -> Path:
+    """Where a bag's sidecar goes: inside a ROS 2 bag directory, beside a ROS 1 file."""
+    return path / SIDECAR_NAME if ros == 2 else path.with_name(path.name + ".meta.json")
+
+
+def check_bag_output(path: Path, force: bool, ros: int = 2) -> None:
+    """Fail before any work if the bag (or a ROS 1 bag's sidecar) exists without ``force``,
+    or its folder does not exist."""
+    for p in (path,) if ros == 2 else (path, bag_sidecar_path(path, 1)):
+        if p.exists() and not force:
+            raise OutputExistsError(p)
     if not path.parent.exists():
         raise InputError(path, f"output directory {path.parent} does not exist")
 
@@ -88,72 +176,53 @@ def atomic_directory(path: Path, force: bool) -> Iterator[Path]:
         shutil.rmtree(tmpdir, ignore_errors=True)
 
 
-def _stamp_ns(t: np.ndarray) -> np.ndarray:
-    return np.rint(np.asarray(t, dtype=float) * 1e9).astype(np.int64)
-
-
 def write_bag(
     path: Path,
-    t: np.ndarray,
-    position: np.ndarray,
-    stiffness6: np.ndarray,
-    damping6: np.ndarray,
-    frame_id: str,
+    factory: MessageFactory,
+    topics: tuple[BagTopic, ...],
+    messages: Iterable[tuple[int, int, Any]],
     meta: dict[str, Any],
     force: bool = False,
 ) -> None:
-    """Write the bag directory ``path`` (module docstring) with the sidecar inside.
+    """Write the bag ``path`` and its sidecar ``meta``.
 
     Parameters
     ----------
-    t : (N,) s, >= 0, strictly increasing.
-    position : (N, 3) m.
-    stiffness6, damping6 : (N, 6, 6) row-major.
-    frame_id : ``header.frame_id`` of every message.
+    path : a directory (ROS 2) or a ``.bag`` file (ROS 1) to create.
+    factory : the message factory of the bag's ROS version (its typestore serialises).
+    topics : the topics, in the order ``messages`` refers to them.
+    messages : ``(topic index, bag time ns, message)`` in time order; times must be >= 0.
     meta : the sidecar content.
     """
-    from rosbags.rosbag2 import StoragePlugin, Writer
-    from rosbags.typesys import Stores, get_typestore
+    if factory.ros == 2:
+        with atomic_directory(path, force) as tmp:
+            _write(tmp, factory, topics, messages)
+            (tmp / SIDECAR_NAME).write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
+        return
+    side = bag_sidecar_path(path, 1)
+    with atomic_output(path, force) as tmp_bag, atomic_output(side, force) as tmp_side:
+        tmp_bag.unlink()  # the ROS 1 writer creates its file itself
+        _write(tmp_bag, factory, topics, messages)
+        tmp_side.write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
 
-    if len(t) and float(t[0]) < 0:
-        raise InputError(path, f"bag time stamps must be >= 0; the profile starts at {t[0]:g} s")
-    ts = get_typestore(Stores.ROS2_HUMBLE)
-    types = ts.types
-    Time = types["builtin_interfaces/msg/Time"]
-    Header = types["std_msgs/msg/Header"]
-    PoseStamped = types[POSE_TYPE]
-    Pose = types["geometry_msgs/msg/Pose"]
-    Point = types["geometry_msgs/msg/Point"]
-    Quaternion = types["geometry_msgs/msg/Quaternion"]
-    Float64MultiArray = types[ARRAY_TYPE]
-    MultiArrayLayout = types["std_msgs/msg/MultiArrayLayout"]
-    MultiArrayDimension = types["std_msgs/msg/MultiArrayDimension"]
-    layout = MultiArrayLayout(
-        dim=[
-            MultiArrayDimension(label="rows", size=6, stride=36),
-            MultiArrayDimension(label="cols", size=6, stride=6),
-        ],
-        data_offset=0,
-    )
-    identity = Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
-    stamps = _stamp_ns(t)
-    with atomic_directory(path, force) as tmp:
-        with Writer(tmp, version=BAG_VERSION, storage_plugin=StoragePlugin.SQLITE3) as w:
-            c_pose = w.add_connection(POSE_TOPIC, POSE_TYPE, typestore=ts)
-            c_k = w.add_connection(STIFFNESS_TOPIC, ARRAY_TYPE, typestore=ts)
-            c_d = w.add_connection(DAMPING_TOPIC, ARRAY_TYPE, typestore=ts)
-            for i, ns in enumerate(stamps.tolist()):
-                sec, nanosec = divmod(ns, 1_000_000_000)
-                header = Header(stamp=Time(sec=sec, nanosec=nanosec), frame_id=frame_id)
-                x, y, z = position[i].tolist()
-                pose = PoseStamped(
-                    header=header,
-                    pose=Pose(position=Point(x=x, y=y, z=z), orientation=identity),
-                )
-                w.write(c_pose, ns, ts.serialize_cdr(pose, POSE_TYPE))
-                for conn, m in ((c_k, stiffness6[i]), (c_d, damping6[i])):
-                    msg = Float64MultiArray(
-                        layout=layout, data=np.ascontiguousarray(m, dtype=np.float64).ravel()
-                    )
-                    w.write(conn, ns, ts.serialize_cdr(msg, ARRAY_TYPE))
-        (tmp / SIDECAR_NAME).write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
+
+def _write(
+    path: Path,
+    factory: MessageFactory,
+    topics: tuple[BagTopic, ...],
+    messages: Iterable[tuple[int, int, Any]],
+) -> None:
+    if factory.ros == 2:
+        from rosbags.rosbag2 import StoragePlugin, Writer
+
+        writer = Writer(path, version=BAG_VERSION, storage_plugin=StoragePlugin.SQLITE3)
+    else:
+        from rosbags.rosbag1 import Writer
+
+        writer = Writer(path)
+    with writer as w:
+        conns = [w.add_connection(t.name, t.msgtype, typestore=factory.store) for t in topics]
+        for k, ns, msg in messages:
+            if ns < 0:
+                raise InputError(path, f"bag time stamps must be >= 0, got {ns} ns")
+            w.write(conns[k], ns, factory.serialize(msg, topics[k].msgtype))

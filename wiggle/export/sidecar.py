@@ -6,7 +6,8 @@ Keys: ``format``/``format_version`` (``wiggle-export``, 1), ``encoding``, ``colu
 ``time`` (source and output rates, time scale and its direction, resampling), ``samples``
 (kept samples, warm-up), ``damping`` (model and values), ``target`` (bounds with sources),
 ``checks`` (verdict, margin, best α, each check), ``clamp`` (what changed, or null),
-encoding-specific blocks (``diagonal``, ``principal``, ``rosbag2``), ``software_version``,
+encoding-specific blocks (``diagonal``, ``principal``, ``bag``), ``executed`` (the
+command filter, both stability margins, the executed damping ratio), ``orientation``, ``software_version``,
 ``created``, ``source`` (profile path and sha256, and the session it was computed from).
 """
 
@@ -19,9 +20,9 @@ from typing import Any
 import numpy as np
 
 from wiggle import __version__
-from wiggle.export.encodings import COLUMNS
+from wiggle.export.encodings import COLUMNS, with_orientation
 from wiggle.export.frames import NEAR_EQUAL_RTOL
-from wiggle.export.pipeline import Prepared
+from wiggle.export.pipeline import DAMPING_RATIO_RTOL, Prepared
 from wiggle.export.resample import HIT_TOL
 from wiggle.profile import Profile
 
@@ -60,14 +61,19 @@ def build_sidecar(
         "stiffness": "N/m",
         "damping": "N s/m",
     }
-    if enc == "rosbag2":
+    if enc in ("rosbag1", "rosbag2"):
         units.update({"rotational_stiffness": "N m/rad", "rotational_damping": "N m s/rad"})
+    columns = COLUMNS.get(enc)
+    if s.orientation is not None:
+        units["orientation"] = "quaternion (x, y, z, w), base frame"
+        if columns is not None:
+            columns = with_orientation(columns)
     meta: dict[str, Any] = {
         "format": FORMAT,
         "format_version": FORMAT_VERSION,
         "encoding": enc,
         "output": str(output),
-        "columns": COLUMNS.get(enc),
+        "columns": columns,
         "units": units,
         "frame_id": o.frame_id,
         "base_frame": "ROS REP-103 (x forward, y left, z up)",
@@ -96,6 +102,14 @@ def build_sidecar(
             else "all (warm-up samples kept: K = K_max I, the robot stays stiff)",
             "warmup_samples": prepared.warmup_samples,
             "copied_from_source": int((s.source_index >= 0).sum()),
+        },
+        "orientation": {
+            "source": "--orientation (constant)"
+            if o.orientation is not None
+            else ("the profile" if s.orientation is not None else None),
+            "note": "the end-effector (equilibrium) orientation, base frame, sign-continuous"
+            if s.orientation is not None
+            else "unknown: the profile has none, and no --orientation was given",
         },
         "damping": prepared.options.damping.describe(),
         "target": prepared.target.as_dict(),
@@ -134,32 +148,86 @@ def build_sidecar(
         }
     if prepared.damping_offaxis_share is not None:
         meta["damping"]["per_axis_lost_share_max"] = prepared.damping_offaxis_share
-    if enc == "rosbag2":
-        from wiggle.export.rosbag import (
-            ARRAY_TYPE,
-            BAG_VERSION,
-            DAMPING_TOPIC,
-            POSE_TOPIC,
-            POSE_TYPE,
-            STIFFNESS_TOPIC,
-        )
-
-        k_rot = o.rotational_stiffness
-        meta["rosbag2"] = {
-            "version": BAG_VERSION,
-            "storage": "sqlite3",
-            "typestore": "ROS2_HUMBLE",
-            "topics": [
-                {"name": POSE_TOPIC, "type": POSE_TYPE, "orientation": "identity (0, 0, 0, 1)"},
-                {"name": STIFFNESS_TOPIC, "type": ARRAY_TYPE, "layout": "6x6 row-major"},
-                {"name": DAMPING_TOPIC, "type": ARRAY_TYPE, "layout": "6x6 row-major"},
-            ],
-            "rotational_stiffness_nm_per_rad": k_rot,
-            "rotational_damping_nms_per_rad": o.damping.rotational_damping(k_rot),
-            "rotational_damping_model": "2 zeta sqrt(k_rot * 1 kg m^2) (unit rotational inertia)",
-            "stamps": "header.stamp = bag time = t_out",
+    if prepared.executed is not None:
+        ex = prepared.executed
+        meta["executed"] = {
+            "what": "the stability check runs on K and D as the controller executes them, "
+            "through its command filter; the unfiltered command's margin is kept here",
+            "command_filter": ex.command_filter.as_dict(),
+            "margin_executed": prepared.report.margin,
+            "margin_commanded": ex.commanded.margin,
+            "commanded_stable": ex.commanded.stable,
+            "damping_ratio_requested": o.damping.damping_ratio,
+            "damping_ratio_executed_min": ex.min_damping_ratio,
+            "damping_ratio_low": _spans(ex.low_damping_spans),
+            "damping_ratio_rtol": DAMPING_RATIO_RTOL,
         }
+    if o.ros is not None:
+        meta["bag"] = _bag_block(prepared)
     return _plain(meta)
+
+
+def _bag_block(prepared: Prepared) -> dict[str, Any]:
+    from wiggle.export.layouts import LAYOUTS, damping_factors
+    from wiggle.export.rosbag import BAG_VERSION
+
+    o = prepared.options
+    layout = LAYOUTS[o.layout]
+    k_rot = o.rotational_stiffness
+    block: dict[str, Any] = {
+        "ros": o.ros,
+        "format": f"rosbag2 version {BAG_VERSION}, sqlite3" if o.ros == 2 else "rosbag 2.0 (ROS 1)",
+        "typestore": "ROS2_HUMBLE" if o.ros == 2 else "ROS1_NOETIC",
+        "layout": o.layout,
+        "controller": layout.description,
+        "sources": list(layout.sources),
+        "namespace": o.namespace or layout.namespace,
+        "topics": [{"name": t.name, "type": t.msgtype} for t in layout.topics(o.namespace)],
+        "frame_id": o.frame_id,
+        "start_time": o.start_time,
+        "stamps": "header.stamp = bag time; the first sample at start_time"
+        if o.start_time != "0"
+        else "header.stamp = bag time = the profile's own t (from the epoch)",
+        "stiffness_frame": o.stiffness_frame,
+        "rotational_stiffness_nm_per_rad": k_rot,
+        "rotational_damping_nms_per_rad": o.damping.rotational_damping(k_rot),
+        "rotational_damping_model": "2 zeta sqrt(k_rot * 1 kg m^2) (unit rotational inertia)",
+    }
+    if layout.diagonal:
+        block["per_axis"] = (
+            "the controller takes the diagonal of K in its root frame: the off-diagonal share "
+            "is lost (lost_offdiagonal_share_max below)"
+        )
+        block["lost_offdiagonal_share_max"] = float(prepared.offdiag_share.max())
+    s = prepared.samples
+    if o.layout == "mayr":
+        f = damping_factors(s.stiffness, prepared.damping)
+        block["damping_factors"] = {
+            "rule": "D_ii = f_i 2 sqrt(K_ii) (the controller's dampingRule), f_i = D_ii / (2 sqrt(K_ii))",
+            "min": float(f.min()),
+            "max": float(f.max()),
+            "controller_bounds": [0.001, 2.0],
+        }
+        block["controller_settings"] = (
+            "set filtering/stiffness and filtering/pose near 1 (their default 0.1 closes 10 % "
+            "of a change per second: a time constant of 9.5 s)"
+        )
+    if o.layout == "franka":
+        eig = np.linalg.eigvalsh(s.stiffness)
+        diag = np.diagonal(s.stiffness, axis1=1, axis2=2)
+        block["stiffness_not_streamed"] = {
+            "statement": "the full, time-varying K cannot reach cartesian_impedance_example_controller: "
+            "it takes one isotropic translational and rotational stiffness (dynamic_reconfigure "
+            "compliance_param, [0, 400] N/m and [0, 30] Nm/rad) or, in franka_ros2, one per-axis "
+            "set through ~/set_cartesian_stiffness; the bag carries the equilibrium pose only",
+            "isotropic_translational_n_per_m": {
+                "median_of_mean_principal": float(np.median(eig.mean(axis=1))),
+                "min_principal": float(eig.min()),
+            },
+            "per_axis_n_per_m_median": [float(v) for v in np.median(diag, axis=0)],
+            "rotational_nm_per_rad": k_rot,
+        }
+    return block
 
 
 def _plain(x: Any) -> Any:

@@ -1,28 +1,24 @@
-"""Controller targets: the stiffness bounds and update rates of the controllers the profile is
-sent to, each with the document it comes from.
+"""Controller targets: the stiffness bounds, rates and command filters of the controllers a
+profile is sent to, each figure with the file it comes from.
 
 Units: translational stiffness N/m, rotational stiffness N·m/rad, rates Hz. ``None`` means
-"no bound / no fixed rate stated by the source". The ``generic`` target has no bounds of its
-own: it uses the profile's parameters ``[K_min, K_max]`` (which every target also checks).
+"no bound / no fixed rate stated by the source". Every target also checks the profile's own
+``[K_min, K_max]``; ``generic`` has no bounds of its own.
 
-The figures (sources in :data:`TARGETS`):
-
-========  ==================  ===================  ===========  ==============================
-target    K (N/m)             K_rot (N·m/rad)      rate (Hz)    notes
-========  ==================  ===================  ===========  ==============================
-generic   [K_min, K_max]      > 0                  source rate  the profile's own parameters
-franka    [10, 3000]          [1, 300]             1000         libfranka internal Cartesian
-                                                                impedance; torque control 1 kHz
-kuka      [0, 5000]           [0, 300]             —            Sunrise CartesianImpedance-
-                                                                ControlMode; damping ratio
-                                                                [0.1, 1.0]
-fzi       [100, 5000]         [5, 200]             100 (cfg)    diagonal stiffness only
-========  ==================  ===================  ===========  ==============================
+Which path each figure bounds matters on a Franka: ``franka`` is the torque-controlled
+example controller of franka_ros / franka_ros2 that a profile can be streamed to (its
+``equilibrium_pose``; stiffness isotropic through dynamic_reconfigure or per axis through
+franka_ros2's service); ``franka-internal`` is libfranka's internal Cartesian impedance
+(``Robot::setCartesianImpedance``, in the stiffness frame ``setK`` sets relative to the
+end-effector), a *command* that must not be sent from a control loop: one constant K per
+motion.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+
+from wiggle.export.command_filter import CommandFilter
 
 
 @dataclass(frozen=True)
@@ -38,8 +34,11 @@ class Target:
     k_rot_min, k_rot_max : rotational stiffness bounds, N·m/rad.
     damping_ratio_min, damping_ratio_max : accepted damping ratios (KUKA takes ζ, not D).
     rate_hz : the controller's usual update rate, Hz (``None``: set by the application).
-    diagonal_only : the controller takes per-axis stiffness in a fixed frame only.
-    sources : where each figure comes from (documentation names).
+    diagonal_only : the controller takes per-axis stiffness only.
+    constant_only : the controller takes one K per motion (it cannot be updated during one).
+    stiffness_frame : the frame the controller's per-axis values are expressed in.
+    command_filter : how the controller smooths a new K and D (None: applied as sent).
+    sources : where each figure comes from (repository, file, commit).
     """
 
     name: str
@@ -52,6 +51,9 @@ class Target:
     damping_ratio_max: float | None = None
     rate_hz: float | None = None
     diagonal_only: bool = False
+    constant_only: bool = False
+    stiffness_frame: str = "base"
+    command_filter: CommandFilter | None = None
     sources: tuple[str, ...] = ()
 
     def as_dict(self) -> dict[str, object]:
@@ -64,9 +66,21 @@ class Target:
             "damping_ratio_bounds": [self.damping_ratio_min, self.damping_ratio_max],
             "rate_hz": self.rate_hz,
             "diagonal_only": self.diagonal_only,
+            "constant_only": self.constant_only,
+            "stiffness_frame": self.stiffness_frame,
+            "command_filter": None
+            if self.command_filter is None
+            else self.command_filter.as_dict(),
             "sources": list(self.sources),
         }
 
+
+FRANKA_EXAMPLE_FILTER = CommandFilter(
+    0.005,
+    1000.0,
+    "franka_ros cartesian_impedance_example_controller.h l.44 filter_params_ = 0.005 per 1 kHz "
+    "tick, on stiffness, damping and pose separately (.cpp l.188-199)",
+)
 
 TARGETS: dict[str, Target] = {
     "generic": Target(
@@ -76,22 +90,45 @@ TARGETS: dict[str, Target] = {
     ),
     "franka": Target(
         name="franka",
-        description="Franka Emika Robot / Panda through libfranka (FCI)",
+        description="franka_ros / franka_ros2 cartesian_impedance_example_controller "
+        "(torque control at 1 kHz; the equilibrium pose is streamed, the stiffness is not)",
+        k_min_n_per_m=0.0,
+        k_max_n_per_m=400.0,
+        k_rot_min=0.0,
+        k_rot_max=30.0,
+        rate_hz=1000.0,
+        diagonal_only=True,
+        command_filter=FRANKA_EXAMPLE_FILTER,
+        sources=(
+            "frankaemika/franka_ros develop c11f000 franka_example_controllers/cfg/"
+            "compliance_param.cfg: translational_stiffness [0, 400] N/m, rotational_stiffness "
+            "[0, 30] Nm/rad (isotropic; [0, 100] before 397ff37, 2018)",
+            "frankarobotics/franka_ros2 jazzy v3.4.0 fr3/cartesian_impedance_example_controller"
+            ".cpp: ~/set_cartesian_stiffness (per axis, no bounds but >= 0), filter 0.005",
+            "Franka Control Interface documentation: torque control loop at 1 kHz",
+        ),
+    ),
+    "franka-internal": Target(
+        name="franka-internal",
+        description="libfranka's internal Cartesian impedance (Robot::setCartesianImpedance): "
+        "one constant K per motion, per axis in the stiffness frame set by Robot::setK",
         k_min_n_per_m=10.0,
         k_max_n_per_m=3000.0,
         k_rot_min=1.0,
         k_rot_max=300.0,
-        rate_hz=1000.0,
+        diagonal_only=True,
+        constant_only=True,
+        stiffness_frame="stiffness frame K (Robot::setK: EE_T_K, relative to the end-effector)",
         sources=(
-            "libfranka include/franka/robot.h, Robot::setCartesianImpedance: K_x in "
-            "x, y, z [10, 3000] N/m, R, P, Y [1, 300] Nm/rad (internal Cartesian impedance)",
-            "Franka Control Interface (FCI) documentation: real-time control loop "
-            "(torque control callbacks) at 1 kHz",
+            "frankaemika/libfranka main 155ddac include/franka/robot.h l.557-572, "
+            "setCartesianImpedance: x, y, z [10, 3000] N/m, R, P, Y [1, 300] Nm/rad, in the "
+            "stiffness frame; l.590-602 setK; l.451-456: commands 'should therefore not be "
+            "called from within control or motion generator loops'",
         ),
     ),
     "kuka": Target(
         name="kuka",
-        description="KUKA LBR iiwa, Sunrise.OS CartesianImpedanceControlMode",
+        description="KUKA LBR iiwa, Sunrise.OS CartesianImpedanceControlMode (per axis)",
         k_min_n_per_m=0.0,
         k_max_n_per_m=5000.0,
         k_rot_min=0.0,
@@ -99,31 +136,70 @@ TARGETS: dict[str, Target] = {
         damping_ratio_min=0.1,
         damping_ratio_max=1.0,
         rate_hz=None,
+        diagonal_only=True,
         sources=(
-            "KUKA Sunrise.OS CartesianImpedanceControlMode (parametrize(CartDOF...)."
-            "setStiffness / setDamping): translational [0, 5000] N/m, rotational "
-            "[0, 300] Nm/rad, damping ratio [0.1, 1.0]; the same ranges are enforced by "
-            "libiiwa's set_cartesian_stiffness / set_cartesian_damping",
+            "KUKA Sunrise.OS CartesianImpedanceControlMode (parametrize(CartDOF.X/Y/Z/A/B/C)."
+            "setStiffness / setDamping: one value per Cartesian axis): translational "
+            "[0, 5000] N/m, rotational [0, 300] Nm/rad, damping ratio [0.1, 1.0]; the same "
+            "ranges are enforced by libiiwa's set_cartesian_stiffness / set_cartesian_damping",
             "no fixed rate: impedance settings change at run time through Sunrise "
             "SmartServo (soft real time) or an FRI overlay",
         ),
     ),
     "fzi": Target(
         name="fzi",
-        description="FZI cartesian_controllers, cartesian_compliance_controller",
+        description="FZI cartesian_controllers, cartesian_compliance_controller: a diagonal "
+        "stiffness w.r.t. compliance_ref_link",
         k_min_n_per_m=100.0,
         k_max_n_per_m=5000.0,
         k_rot_min=5.0,
         k_rot_max=200.0,
         rate_hz=100.0,
         diagonal_only=True,
+        stiffness_frame="compliance_ref_link (usually a moving link such as tool0: "
+        "--stiffness-frame ee)",
         sources=(
-            "cartesian_compliance_controller README: parameters stiffness.trans_x/y/z and "
-            "rot_x/y/z, a diagonal stiffness w.r.t. compliance_ref_link",
-            "cartesian_compliance_controller/cfg/dynamic_reconfigure.cfg (ROS 1): trans_* "
-            "[100, 5000] N/m, rot_* [5, 200] Nm/rad (the ROS 2 parameters declare no range)",
-            "cartesian_controller_simulation/config/controller_manager.yaml: update_rate "
-            "100 Hz (real set-ups run at their ros2_control update_rate)",
+            "fzi-forschungszentrum-informatik/cartesian_controllers ros1 841be1b "
+            "cartesian_compliance_controller/cfg/ComplianceController.cfg: trans_x/y/z "
+            "[100, 5000] N/m, rot_x/y/z [5, 200] Nm/rad (the ROS 2 parameters declare no range)",
+            "cartesian_compliance_controller.hpp l.149-161: the diagonal is expressed in "
+            "compliance_ref_link and rotated into the base link each cycle (displayInBaseLink)",
+            "cartesian_controller_simulation config: update_rate 100 Hz (real set-ups run at "
+            "their ros2_control update_rate)",
+        ),
+    ),
+    "mayr": Target(
+        name="mayr",
+        description="matthias-mayr/Cartesian-Impedance-Controller: per-axis stiffness in the "
+        "root frame, damping factors, first-order filtering",
+        k_min_n_per_m=0.0,
+        k_max_n_per_m=1500.0,
+        k_rot_min=0.0,
+        k_rot_max=100.0,
+        rate_hz=500.0,
+        diagonal_only=True,
+        command_filter=CommandFilter.mayr(0.1, 500.0),
+        sources=(
+            "matthias-mayr/Cartesian-Impedance-Controller ros1 3c6b616 include/"
+            "cartesian_impedance_controller/cartesian_impedance_controller_ros.h l.299-307: "
+            "hard limits on input, translation [0, 1500] N/m, rotation [0, 100] Nm/rad "
+            "(ROS 2 master b2a6137 parameters: [0, 2000] / [0, 300], topics unbounded)",
+            "ros.cpp l.172-177: filtering/stiffness = 0.1 (share per second), "
+            "update_frequency 500 Hz; cartesian_impedance_controller.cpp l.37-53 the filter",
+        ),
+    ),
+    "icube": Target(
+        name="icube",
+        description="ICube-Robotics cartesian_vic_controller: full 6x6 stiffness, damping and "
+        "inertia per message, applied as received",
+        rate_hz=None,
+        stiffness_frame="vic.frame.id (the base, or the end-effector: --stiffness-frame ee)",
+        sources=(
+            "ICube-Robotics/cartesian_controllers_ros2 7d0f2cd cartesian_vic_controller/src/"
+            "utils.cpp l.46-67 (36 values, row-major), cartesian_vic_rule.cpp l.305-355 "
+            "(point 0 only), l.725-729 (matrices rotated from vic.frame.id to the base)",
+            "streamed values are not range-checked; the parameters' stiffness [0, 1000] "
+            "bounds the parameters only",
         ),
     ),
 }
@@ -154,8 +230,8 @@ def markdown_table() -> str:
         return f"{'' if lo is None else f'{lo:g}'} – {'' if hi is None else f'{hi:g}'}"
 
     rows = [
-        "| target | K (N/m) | K_rot (N·m/rad) | damping ratio | rate (Hz) | diagonal only | sources |",
-        "|---|---|---|---|---|---|---|",
+        "| target | K (N/m) | K_rot (N·m/rad) | damping ratio | rate (Hz) | diagonal only | command filter | sources |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for t in TARGETS.values():
         k = (
@@ -164,9 +240,13 @@ def markdown_table() -> str:
             else rng(t.k_min_n_per_m, t.k_max_n_per_m)
         )
         rate = "—" if t.rate_hz is None else f"{t.rate_hz:g}"
+        diag = "yes" if t.diagonal_only else "no"
+        if t.constant_only:
+            diag += ", constant"
+        filt = "—" if t.command_filter is None else f"τ = {t.command_filter.time_constant_s:.3g} s"
         rows.append(
             f"| `{t.name}` | {k} | {rng(t.k_rot_min, t.k_rot_max)} | "
-            f"{rng(t.damping_ratio_min, t.damping_ratio_max)} | {rate} | "
-            f"{'yes' if t.diagonal_only else 'no'} | {'; '.join(t.sources)} |"
+            f"{rng(t.damping_ratio_min, t.damping_ratio_max)} | {rate} | {diag} | {filt} | "
+            f"{'; '.join(t.sources)} |"
         )
     return "\n".join(rows)
