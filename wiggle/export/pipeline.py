@@ -407,6 +407,20 @@ def _option_checks(
                 sample_spans(t, bad),
             )
         )
+    if options.ros is not None and options.layout == "mayr":
+        # Mayr's controller clamps its damping factors to [0.001, 2] (ros.h l.299-307).
+        from wiggle.export.layouts import damping_factors
+
+        f = damping_factors(k, options.damping.damping(k))
+        bad = (f < 0.001) | (f > 2.0)
+        checks.append(
+            Check(
+                "mayr damping factors [0.001, 2]",
+                not bad.any(),
+                f"factors {f.min():.4g}-{f.max():.4g} (D_ii = f 2 sqrt(K_ii))",
+                sample_spans(t, bad.any(axis=1)),
+            )
+        )
     if target.constant_only:
         change = np.abs(k - k[:1]).max(axis=(1, 2)) / np.abs(k[0]).max()
         bad = change > DIAGONAL_RTOL
