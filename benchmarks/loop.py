@@ -6,7 +6,10 @@ For each rate, in one run: the baseline is a bare paced loop (the same sleep-the
 pacing doing no work: the timer's own jitter on this machine); then the recorder with the
 simulated operator, and with a UDP device bridge (``examples/udp_device.py`` sending a
 sine on loopback at twice the loop rate). Figures are |period - nominal| percentiles over
-all ticks; the goal at 100 Hz is a 99th percentile under 1 ms.
+all ticks; the goal at 100 Hz is a 99th percentile under 1 ms. With the viewer extra
+installed, the recorder with the simulated operator runs again with the live viewer on
+(``--viewer FILE.rrd``: its thread sends the 3D scene at 30 Hz and every tick's time series),
+beside the same loop with it off.
 """
 
 from __future__ import annotations
@@ -47,10 +50,26 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def record(source, params: Params, seconds: float, tmp: Path) -> np.ndarray:
+def record(source, params: Params, seconds: float, tmp: Path, viewer: bool = False) -> np.ndarray:
     out = tmp / f"loop-{time.monotonic_ns()}.h5"
-    summary = Recorder(source, params, out, options=RecordOptions(duration_s=seconds)).run()
+    live = None
+    if viewer:
+        from wiggle.viewer.live import LiveViewer
+
+        live = LiveViewer(str(out.with_suffix(".rrd")), None, None, np.zeros(3), 0.7)
+    recorder = Recorder(source, params, out, options=RecordOptions(duration_s=seconds))
+    summary = recorder.run(on_frame=None if live is None else live.offer)
+    if live is not None:
+        live.close()
     return summary.period_errors_s
+
+
+def have_viewer() -> bool:
+    try:
+        import rerun  # noqa: F401
+    except ImportError:
+        return False
+    return True
 
 
 def stats(e: np.ndarray) -> tuple[float, float, float]:
@@ -61,7 +80,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=5.0)
     args = ap.parse_args()
-    print(f"{'rate':>6s} {'loop':28s}{'p50 ms':>9s}{'p99 ms':>9s}{'max ms':>9s}{'p99 / bare':>12s}")
+    print(f"{'rate':>6s} {'loop':32s}{'p50 ms':>9s}{'p99 ms':>9s}{'max ms':>9s}{'p99 / bare':>12s}")
     with tempfile.TemporaryDirectory() as tmpdir:
         tmp = Path(tmpdir)
         for rate in (100.0, 1000.0):
@@ -75,6 +94,19 @@ def main() -> None:
                     ),
                 )
             )
+            if have_viewer():
+                rows.append(
+                    (
+                        "record, sim, viewer on (.rrd)",
+                        record(
+                            SimulatedOperator.from_params(params, seed=1),
+                            params,
+                            args.seconds,
+                            tmp,
+                            viewer=True,
+                        ),
+                    )
+                )
             port = free_port()
             sender = subprocess.Popen(
                 [
@@ -104,7 +136,7 @@ def main() -> None:
             base_p99 = stats(rows[0][1])[1]
             for name, errors in rows:
                 p50, p99, mx = stats(errors)
-                print(f"{rate:6.0f} {name:28s}{p50:9.3f}{p99:9.3f}{mx:9.3f}{p99 / base_p99:12.2f}")
+                print(f"{rate:6.0f} {name:32s}{p50:9.3f}{p99:9.3f}{mx:9.3f}{p99 / base_p99:12.2f}")
 
 
 if __name__ == "__main__":

@@ -5,7 +5,18 @@ from __future__ import annotations
 import typer
 
 from wiggle import __version__
-from wiggle_cli import compute, demo, export, inspect, plot, presets, record, references, score
+from wiggle_cli import (
+    compute,
+    demo,
+    export,
+    inspect,
+    plot,
+    presets,
+    record,
+    references,
+    score,
+    view,
+)
 from wiggle_cli.console import State, run_main
 
 app = typer.Typer(
@@ -45,6 +56,7 @@ app.add_typer(plot.plot_app, name="plot")
 app.command("demo")(demo.demo)
 app.command("references")(references.references)
 app.add_typer(presets.presets_app, name="presets")
+app.command("view")(view.view)
 
 
 def main() -> None:

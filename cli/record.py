@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import signal
+import sys
 from pathlib import Path
 
 import typer
@@ -55,6 +57,13 @@ def record(
     ),
     units: str = typer.Option("m", "--units", help="Units of a replayed CSV's positions: m or mm."),
     force: bool = typer.Option(False, "--force", help="Overwrite an existing session file."),
+    viewer: str | None = typer.Option(
+        None,
+        "--viewer",
+        help="The 3D view in Rerun: spawn (native viewer), web (served on 127.0.0.1), or "
+        "FILE.rrd (a recording). Needs the viewer extra.",
+        show_default=False,
+    ),
 ) -> None:
     """Record a wiggling session: live stiffness, force feedback, live view."""
     if units not in ("m", "mm"):
@@ -73,6 +82,7 @@ def record(
         units,
         force,
         live_view=True,
+        viewer=viewer,
     )
     print_summary(summary)
     if summary.device_lost:
@@ -93,6 +103,7 @@ def run_record(
     units: str,
     force: bool,
     live_view: bool,
+    viewer: str | None = None,
 ) -> RecordSummary:
     """Shared by ``record`` and ``demo``: build everything, run the loop, return its summary."""
     if realtime is False and source == "sim" and duration is None and references is None:
@@ -135,21 +146,69 @@ def run_record(
         seed=-1 if seed is None else seed,
     )
     recorder = Recorder(dev, p, output, refs, traj, options)
+    live_viewer = None
+    if viewer is not None:
+        try:
+            live_viewer = open_viewer(viewer, traj, recorder.ee_m, p, force)
+        except BaseException:
+            dev.stop()
+            raise
     previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
     signal.signal(signal.SIGINT, lambda *_: recorder.request_stop("Ctrl-C"))
     signal.signal(signal.SIGTERM, lambda *_: recorder.request_stop("SIGTERM"))
     k_min, k_max = p.method.k_min_n_per_m, p.method.k_max_n_per_m
+    on_frame = live_viewer.offer if live_viewer is not None else None
     try:
         if live_view and realtime and out.is_terminal:
             with Live(console=out, refresh_per_second=10, transient=False) as live:
-                return recorder.run(lambda s: live.update(render_status(s, k_min, k_max)))
-        total = duration * p.method.rate_hz if duration is not None else None
-        with progress_bar(f"recording {output.name}") as bar:
-            task = bar.add_task(f"recording {output.name}", total=total)
-            return recorder.run(lambda s: bar.update(task, completed=s.samples))
+                summary = recorder.run(
+                    lambda s: live.update(render_status(s, k_min, k_max)), on_frame
+                )
+        else:
+            total = duration * p.method.rate_hz if duration is not None else None
+            with progress_bar(f"recording {output.name}") as bar:
+                task = bar.add_task(f"recording {output.name}", total=total)
+                summary = recorder.run(lambda s: bar.update(task, completed=s.samples), on_frame)
+    except BaseException:
+        if live_viewer is not None:
+            live_viewer.abort()
+        raise
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+    if live_viewer is not None:
+        live_viewer.close(keep_serving=_wait_for_enter if viewer == "web" else None)
+        if viewer not in ("spawn", "web"):
+            out.print(f"viewer recording: {viewer} (open it with: rerun {viewer})", highlight=False)
+    return summary
+
+
+def open_viewer(sink: str, traj: object, ee_m: object, p: object, force: bool) -> object:
+    """The live viewer for ``--viewer``: one error line without the viewer extra."""
+    import numpy as np
+
+    from wiggle.viewer.live import LiveViewer
+
+    t_knots = getattr(traj, "t", None)
+    path = getattr(traj, "position", None)
+    center = np.mean(path, axis=0) if path is not None else np.asarray(ee_m, dtype=float)
+    reach = float(np.sqrt(2.0) * p.method.sigma_max_m)  # type: ignore[attr-defined]
+    return LiveViewer(
+        sink,
+        t_knots,
+        path,
+        center,
+        reach,
+        force=force,
+        on_url=lambda url: out.print(f"web viewer: {url}", highlight=False, soft_wrap=True),
+    )
+
+
+def _wait_for_enter() -> None:
+    if sys.stdin.isatty():
+        out.print("the web viewer keeps serving; press Enter to stop it", highlight=False)
+        with contextlib.suppress(EOFError, KeyboardInterrupt):
+            input()
 
 
 def print_summary(s: RecordSummary) -> None:

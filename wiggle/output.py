@@ -28,6 +28,20 @@ def check_output(path: str | Path, force: bool) -> Path:
     return path
 
 
+def temporary_beside(path: Path) -> Path:
+    """A new empty file ``.NAME.XXXX.part`` beside ``path``, with the mode an output gets.
+
+    The caller renames it to ``path`` when complete (``os.replace``) or removes it.
+    """
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+    os.close(fd)
+    # mkstemp makes the file private (0600); an output should get the usual mode (umask).
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)
+    return Path(tmp)
+
+
 @contextlib.contextmanager
 def atomic_output(path: str | Path, force: bool = False) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; on success rename it to ``path``.
@@ -35,13 +49,7 @@ def atomic_output(path: str | Path, force: bool = False) -> Iterator[Path]:
     On any exception the temporary file is removed and ``path`` is left as it was.
     """
     path = check_output(path, force)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
-    os.close(fd)
-    # mkstemp makes the file private (0600); an output should get the usual mode (umask).
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)
-    tmp_path = Path(tmp)
+    tmp_path = temporary_beside(path)
     try:
         yield tmp_path
         if path.exists() and not force:  # appeared while we worked

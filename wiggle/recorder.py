@@ -104,6 +104,43 @@ class LiveStatus:
 
 
 @dataclass(frozen=True)
+class LoopFrame:
+    """One tick as an observer (the viewer) sees it. Base frame, SI units.
+
+    Attributes
+    ----------
+    t : loop time, s.
+    ee, marker : (3,) end-effector and virtual marker, m.
+    axes : (3,) compliance semi-axes, m, descending; frame : (3, 3) principal frame.
+    gains : (3,) principal stiffnesses, N/m, in the order of ``axes``.
+    stiffness_diag : (3,) diagonal of K, N/m.
+    force_base : (3,) the force felt on the device, in the base frame, N.
+    valid : the window is full.
+    trial, trials_total : as in :class:`LiveStatus`.
+    reference_axes, reference_frame : the presented reference, or None.
+    size_accuracy, orientation_accuracy : live accuracies, %, or None.
+    event : ``"trial 2 start (ref-id)"`` on the tick a trial starts or ends, else None.
+    """
+
+    t: float
+    ee: np.ndarray
+    marker: np.ndarray
+    axes: np.ndarray
+    frame: np.ndarray
+    gains: np.ndarray
+    stiffness_diag: np.ndarray
+    force_base: np.ndarray
+    valid: bool
+    trial: int
+    trials_total: int
+    reference_axes: np.ndarray | None
+    reference_frame: np.ndarray | None
+    size_accuracy: float | None
+    orientation_accuracy: float | None
+    event: str | None = None
+
+
+@dataclass(frozen=True)
 class RecordSummary:
     """The outcome of a recording."""
 
@@ -231,8 +268,15 @@ class Recorder:
             self._stop_reason = reason
             self._stop.set()
 
-    def run(self, on_status: Callable[[LiveStatus], None] | None = None) -> RecordSummary:
+    def run(
+        self,
+        on_status: Callable[[LiveStatus], None] | None = None,
+        on_frame: Callable[[LoopFrame], None] | None = None,
+    ) -> RecordSummary:
         """Record until the references end, ``duration_s`` passes, a stop request, or the device is lost.
+
+        ``on_status`` is called every status interval (the terminal view); ``on_frame`` on
+        every tick (a viewer; it must return at once: hand the frame to another thread).
 
         Raises
         ------
@@ -394,13 +438,39 @@ class Recorder:
                     )
                 )
                 pressed = bool(sample.buttons & BUTTON_DONE)
+                event = None
+                if k == 0 and refs:
+                    event = f"trial 1 start ({refs[0].id})"
                 if pressed and not prev_pressed and refs:
                     writer.add_event(t, "trial_end", trial, refs[trial].id)
+                    event = f"trial {trial + 1} end ({refs[trial].id})"
                     trials_completed += 1
                     trial += 1
                     if trial < len(refs):
                         writer.add_event(t, "trial_start", trial, refs[trial].id)
+                        event += f"; trial {trial + 1} start ({refs[trial].id})"
                 prev_pressed = pressed
+                if on_frame is not None:
+                    on_frame(
+                        LoopFrame(
+                            t=t,
+                            ee=ee,
+                            marker=marker,
+                            axes=live_k.axes,
+                            frame=live_k.frame,
+                            gains=live_k.gains,
+                            stiffness_diag=np.diagonal(stiff).copy(),
+                            force_base=rotation @ force,
+                            valid=bool(live_k.valid),
+                            trial=trial,
+                            trials_total=len(refs),
+                            reference_axes=None if ref is None else np.asarray(ref.axes),
+                            reference_frame=None if ref is None else ref.frame,
+                            size_accuracy=s_acc,
+                            orientation_accuracy=o_acc,
+                            event=event,
+                        )
+                    )
 
                 now = time.perf_counter()
                 if buf.confirmed and (buf.full or now - last_flush >= opts.flush_interval_s):

@@ -1,0 +1,28 @@
+"""``wiggle view``: sessions and profiles in the Rerun viewer, or saved as an ``.rrd``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from wiggle_cli.console import out, warn
+
+
+def view(
+    files: list[Path] = typer.Argument(..., help="Sessions or profiles (.h5).", show_default=False),
+    output: Path | None = typer.Option(
+        None, "-o", "--output", help="Save a recording (.rrd) instead of opening the viewer."
+    ),
+    every: float | None = typer.Option(
+        None, "--every", min=0.0, help="A trail of ellipsoids along the trajectory every S seconds."
+    ),
+    force: bool = typer.Option(False, "--force", help="Overwrite an existing recording."),
+) -> None:
+    """Scrub through sessions and profiles in 3D: the ellipsoid along the trajectory, the
+    marker and force, and each trial's ellipsoid at the press over its reference."""
+    from wiggle.viewer.replay import view_files
+
+    view_files(files, output, every, force, on_warning=warn)
+    if output is not None:
+        out.print(f"wrote {output} (open it with: rerun {output})", highlight=False, soft_wrap=True)

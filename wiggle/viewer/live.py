@@ -1,0 +1,313 @@
+"""The live viewer of ``wiggle record --viewer``: Rerun runs in a process of its own.
+
+The loop hands each tick's :class:`~wiggle.recorder.LoopFrame` to :meth:`LiveViewer.offer`,
+an append to a bounded deque (about a microsecond, nothing the loop can wait on). A small
+sender thread wakes :data:`RATE_3D_HZ` times a second and passes what came, in one message,
+through a pipe to the viewer process, which owns the Rerun recording: it sends the time
+series of *every* tick in one batch per entity, and the 3D scene at most
+:data:`RATE_3D_HZ` times per second of loop time.
+
+Why a process: Rerun's Python side converts each logged archetype while holding the GIL,
+and a thread holding the GIL keeps the loop waiting up to the interpreter's switch interval
+(5 ms) — measured here, a viewer thread raised the 100 Hz loop's p99 period error to 4.4 ms.
+In another process that work has its own interpreter. A slow or closed viewer costs the loop
+nothing: the pipe fills, the sender waits, and the deque drops its oldest frames.
+
+Sinks: ``"spawn"`` (the native viewer), ``"web"`` (a web viewer served on 127.0.0.1 only by
+a ``rerun --serve-web --bind 127.0.0.1`` process; its URL is passed to ``on_url``), or a
+path ending in ``.rrd`` (a recording, written under a temporary name and renamed on close).
+"""
+
+from __future__ import annotations
+
+import collections
+import multiprocessing
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from wiggle.errors import InputError
+from wiggle.output import check_output, temporary_beside
+from wiggle.viewer import ViewerUnavailable, require_rerun, scene
+
+#: 3D entities are sent at most this often per second of loop time, Hz.
+RATE_3D_HZ = 30.0
+#: Frames kept waiting for the sender at most (then the oldest are dropped).
+MAX_PENDING = 20_000
+#: How much of the trajectory ahead is drawn, s.
+AHEAD_S = 3.0
+#: How long the viewer process may take to start, s.
+START_TIMEOUT_S = 60.0
+
+
+@dataclass(frozen=True)
+class ViewerConfig:
+    """What the viewer process needs to open its sink and draw the static scene."""
+
+    sink: str
+    tmp: str | None
+    trajectory_t: np.ndarray | None
+    trajectory: np.ndarray | None
+    center: np.ndarray
+    max_distance_m: float
+
+
+class LiveViewer:
+    """A Rerun viewer of the live loop, fed from the loop without blocking it.
+
+    Parameters
+    ----------
+    sink : ``"spawn"``, ``"web"`` or a ``.rrd`` path.
+    trajectory_t, trajectory : (M,) s and (M, 3) m, the path the end-effector follows
+        (None: a fixed point).
+    center : (3,) m, where the views look.
+    max_distance_m : the marker distance drawn fully red, m.
+    force : overwrite an existing ``.rrd``.
+    on_url : called with the web viewer's URL (``"web"`` only).
+
+    Raises
+    ------
+    ViewerUnavailable
+        without ``rerun-sdk``, or when the viewer cannot start.
+    InputError, OutputExistsError
+        for a ``.rrd`` sink that is not one, or exists (without ``force``).
+    """
+
+    def __init__(
+        self,
+        sink: str,
+        trajectory_t: np.ndarray | None,
+        trajectory: np.ndarray | None,
+        center: np.ndarray,
+        max_distance_m: float,
+        force: bool = False,
+        on_url: Callable[[str], None] | None = None,
+    ) -> None:
+        require_rerun()  # fail here, in one line, not in the child
+        self._final: Path | None = None
+        self._tmp: Path | None = None
+        if sink not in ("spawn", "web"):
+            path = Path(sink)
+            if path.suffix != ".rrd":
+                raise InputError(path, "a viewer recording must end in .rrd (or use spawn, web)")
+            check_output(path, force)
+            self._final, self._tmp = path, temporary_beside(path)
+        config = ViewerConfig(
+            sink,
+            None if self._tmp is None else str(self._tmp),
+            trajectory_t,
+            trajectory,
+            np.asarray(center, dtype=float),
+            max_distance_m,
+        )
+        ctx = multiprocessing.get_context("spawn")  # no fork of a process with threads
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(target=_serve, args=(child, config), name="wiggle-viewer")
+        self._proc.daemon = True
+        self._proc.start()
+        child.close()
+        if not self._conn.poll(START_TIMEOUT_S):
+            self._proc.kill()
+            self._discard()
+            raise ViewerUnavailable(f"the viewer did not start within {START_TIMEOUT_S:g} s")
+        kind, message = self._conn.recv()
+        if kind == "error":
+            self._proc.join(timeout=10)
+            self._discard()
+            raise ViewerUnavailable(message)
+        if message and on_url is not None:
+            on_url(message)
+        self.dropped = 0
+        self._pending: collections.deque[Any] = collections.deque(maxlen=MAX_PENDING)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._send, name="wiggle-viewer-feed", daemon=True)
+        self._thread.start()
+
+    def offer(self, frame: Any) -> None:
+        """Queue one tick's frame (called from the loop; never blocks)."""
+        if len(self._pending) == self._pending.maxlen:
+            self.dropped += 1
+        self._pending.append(frame)
+
+    def _send(self) -> None:
+        period = 1.0 / RATE_3D_HZ
+        while True:
+            stopping = self._stop.wait(period)
+            batch = []
+            while self._pending:
+                batch.append(self._pending.popleft())
+            if batch:
+                try:
+                    self._conn.send(batch)
+                except (BrokenPipeError, EOFError, OSError):
+                    return  # the viewer is gone: the recording goes on without it
+            if stopping:
+                return
+
+    def close(self, keep_serving: Callable[[], None] | None = None) -> None:
+        """Send what is left, let the viewer finish (rename the ``.rrd`` into place)."""
+        self._stop.set()
+        self._thread.join()
+        if keep_serving is not None:
+            keep_serving()
+        try:
+            self._conn.send(None)
+            self._conn.recv()  # the viewer's "done": its sink is flushed and closed
+        except (BrokenPipeError, EOFError, OSError):
+            pass
+        self._proc.join(timeout=60)
+        if self._tmp is not None and self._final is not None and self._proc.exitcode == 0:
+            os.replace(self._tmp, self._final)
+            self._tmp = None
+        self._discard()
+
+    def abort(self) -> None:
+        """Stop without keeping a half-written recording."""
+        self._stop.set()
+        self._thread.join(timeout=5)
+        self._proc.kill()
+        self._proc.join(timeout=10)
+        self._discard()
+
+    def _discard(self) -> None:
+        if self._tmp is not None:
+            self._tmp.unlink(missing_ok=True)
+            self._tmp = None
+
+
+def _serve(conn: Any, config: ViewerConfig) -> None:
+    """The viewer process: open the sink, then draw every batch until ``None`` comes."""
+    server = None
+    try:
+        writer = _SceneWriter(config)
+        server = writer.server
+        conn.send(("ready", writer.url))
+    except Exception as exc:  # reported to the parent as one line
+        conn.send(("error", f"cannot start the Rerun viewer ({exc})"))
+        return
+    try:
+        while True:
+            try:
+                batch = conn.recv()
+            except EOFError:
+                break
+            if batch is None:
+                break
+            writer.draw(batch)
+        writer.rec.flush()
+        writer.rec.disconnect()
+        conn.send(("done", None))
+    finally:
+        if server is not None:
+            server.terminate()
+
+
+class _SceneWriter:
+    """The Rerun side, in the viewer process."""
+
+    def __init__(self, config: ViewerConfig) -> None:
+        rr = require_rerun()
+        self.rr = rr
+        self.config = config
+        self.server: subprocess.Popen[bytes] | None = None
+        self.url = ""
+        self.rec = rr.RecordingStream("wiggle", make_default=False)
+        bp = scene.blueprint(rr, config.center, config.max_distance_m)
+        if config.sink == "spawn":
+            self.rec.spawn(default_blueprint=bp)
+        elif config.sink == "web":
+            self._serve_web(bp)
+        else:
+            assert config.tmp is not None
+            self.rec.save(config.tmp, default_blueprint=bp)
+        scene.log_static(rr, self.rec, config.trajectory)
+        self._next_3d_t = -np.inf
+
+    def _serve_web(self, bp: Any) -> None:
+        grpc, web = _free_port(), _free_port()
+        # The CLI's server binds where it is told: loopback only (the SDK's helpers bind to
+        # every interface).
+        self.server = subprocess.Popen(
+            [
+                *(sys.executable, "-m", "rerun", "--serve-web", "--bind", "127.0.0.1"),
+                *("--port", str(grpc), "--web-viewer-port", str(web)),
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        deadline = time.monotonic() + 20.0
+        while time.monotonic() < deadline:
+            with socket.socket() as s:
+                if s.connect_ex(("127.0.0.1", grpc)) == 0:
+                    break
+            if self.server.poll() is not None:
+                raise RuntimeError("the web viewer server exited at start")
+            time.sleep(0.1)
+        else:
+            self.server.kill()
+            raise RuntimeError("the web viewer server did not start within 20 s")
+        proxy = f"rerun+http://127.0.0.1:{grpc}/proxy"
+        self.rec.connect_grpc(proxy, default_blueprint=bp)
+        self.url = f"http://127.0.0.1:{web}/?url={proxy}"
+
+    def draw(self, frames: list[Any]) -> None:
+        rr, rec = self.rr, self.rec
+        t = np.array([f.t for f in frames])
+        gains = np.array([f.gains for f in frames])
+        diag = np.array([f.stiffness_diag for f in frames])
+        columns = {p: gains[:, k] for k, p in enumerate(scene.PRINCIPAL)}
+        columns |= {p: diag[:, k] for k, p in enumerate(scene.DIAGONAL)}
+        columns[scene.FORCE_NORM] = np.linalg.norm([f.force_base for f in frames], axis=1)
+        scene.send_series(rr, rec, t, columns)
+        scored = [f for f in frames if f.size_accuracy is not None]
+        if scored:
+            scene.send_series(
+                rr,
+                rec,
+                np.array([f.t for f in scored]),
+                {
+                    scene.ACCURACY[0]: np.array([f.size_accuracy for f in scored]),
+                    scene.ACCURACY[1]: np.array([f.orientation_accuracy for f in scored]),
+                },
+            )
+        for f in frames:
+            if f.event:
+                rec.set_time(scene.TIMELINE, duration=f.t)
+                rec.log(scene.EVENTS, rr.TextLog(f.event))
+            # 3D at most RATE_3D_HZ per second of *loop* time (several per batch with --fast).
+            if f.t >= self._next_3d_t:
+                self._next_3d_t = f.t + 1.0 / RATE_3D_HZ - 1e-9
+                self._draw_3d(f)
+
+    def _draw_3d(self, f: Any) -> None:
+        rr, rec, c = self.rr, self.rec, self.config
+        rec.set_time(scene.TIMELINE, duration=f.t)
+        ahead = None
+        if c.trajectory is not None and c.trajectory_t is not None:
+            # The path the end-effector will follow over the next AHEAD_S seconds.
+            ts = np.linspace(f.t, min(f.t + AHEAD_S, c.trajectory_t[-1]), 16)
+            ahead = np.column_stack(
+                [np.interp(ts, c.trajectory_t, c.trajectory[:, k]) for k in range(3)]
+            )
+        scene.log_pose(
+            rr, rec, f.ee, f.marker, f.axes, f.frame, c.max_distance_m, f.force_base, ahead
+        )
+        if f.reference_axes is not None:
+            scene.log_reference(rr, rec, f.ee, f.reference_axes, f.reference_frame)
+        text = scene.status_text(f.trial, f.trials_total, f.size_accuracy, f.orientation_accuracy)
+        rec.log(scene.STATUS, rr.TextDocument(text, media_type="text/markdown"))
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])

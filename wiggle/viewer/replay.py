@@ -1,0 +1,287 @@
+"""``wiggle view``: sessions and profiles on the Rerun timeline, to scrub through.
+
+The same entities as the live view (:mod:`wiggle.viewer.scene`), from the stored samples:
+the commanded ellipsoid comes from the profile (a session is computed with its own stored
+parameters, exactly as ``compute`` and ``score`` do), the marker, perturbation and force from
+the session. 3D entities are logged at most :data:`RATE_3D_HZ` times per second of
+recording time, the time series at every sample. For a study, every trial's ellipsoid at
+the press is logged at the press time over its reference (``world/press/commanded``,
+``world/press/reference``) with its scores (``press``, and a line in ``events``);
+``every_s`` adds a trail of ellipsoids along the trajectory (``world/trail``).
+
+Several files go into one recording, each under its own name
+(``world/<stem>/commanded``, ``plots/<stem>/...``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import tempfile
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from wiggle.compute import compute_profile
+from wiggle.errors import InputError
+from wiggle.h5format import sniff_format
+from wiggle.output import check_output, temporary_beside
+from wiggle.params import Params
+from wiggle.profile import FORMAT as PROFILE_FORMAT
+from wiggle.profile import read_profile
+from wiggle.scoring import score_profile, stored_references
+from wiggle.session import FORMAT as SESSION_FORMAT
+from wiggle.session import read_session
+from wiggle.viewer import require_rerun, scene
+
+RATE_3D_HZ = 30.0
+
+
+def view_files(
+    paths: Sequence[str | Path],
+    sink: str | Path | None,
+    every_s: float | None = None,
+    force: bool = False,
+    on_warning: Callable[[str], None] | None = None,
+) -> None:
+    """Log ``paths`` (sessions or profiles) into a recording ``sink`` (``.rrd``), or spawn the
+    native viewer when ``sink`` is None.
+
+    Raises
+    ------
+    InputError
+        for an unreadable input or an output that exists (without ``force``).
+    ViewerUnavailable
+        without ``rerun-sdk``, or when the native viewer cannot start.
+    """
+    rr = require_rerun()
+    paths = [Path(p) for p in paths]
+    loaded = [_load(p) for p in paths]  # every input read before anything is written
+    rec = rr.RecordingStream("wiggle", make_default=False)
+    center = np.mean(np.vstack([item.position for item in loaded]), axis=0)
+    reach = max(item.reach_m for item in loaded)
+    bp = scene.blueprint(rr, center, reach)
+    tmp = final = None
+    if sink is None:
+        from wiggle.viewer import ViewerUnavailable
+
+        try:
+            rec.spawn(default_blueprint=bp)
+        except Exception as exc:
+            raise ViewerUnavailable(f"cannot start the native Rerun viewer ({exc})") from None
+    else:
+        final = Path(sink)
+        if final.suffix != ".rrd":
+            raise InputError(final, "a viewer recording must end in .rrd")
+        check_output(final, force)
+        tmp = temporary_beside(final)
+        rec.save(tmp, default_blueprint=bp)
+    try:
+        rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        for item in loaded:
+            root = item.path.stem if len(loaded) > 1 else ""
+            _log_item(rr, rec, item, root, every_s, on_warning)
+        rec.flush()
+        rec.disconnect()
+        if tmp is not None and final is not None:
+            os.replace(tmp, final)
+            tmp = None
+    finally:
+        if tmp is not None:
+            tmp.unlink(missing_ok=True)
+
+
+class _Loaded:
+    """One input: its profile (computed for a session) and, for a session, its samples."""
+
+    def __init__(self, path: Path, kind: str, profile: Any, session: Any) -> None:
+        self.path = path
+        self.kind = kind
+        self.profile = profile
+        self.session = session
+        self.position = np.asarray(profile.position)
+        params = Params.from_dict(profile.info.params, origin=str(path), path=path)
+        self.params = params
+        self.reach_m = float(np.sqrt(2.0) * params.method.sigma_max_m)
+
+
+def _load(path: Path) -> _Loaded:
+    if not path.is_file():
+        raise InputError(path, "no such file" if not path.exists() else "is not a file")
+    fmt = sniff_format(path)
+    if fmt == SESSION_FORMAT:
+        # Computed with the session's own parameters, in a temporary directory: the same
+        # ellipsoids compute and score give (a free demonstration too, unlike scoring).
+        with tempfile.TemporaryDirectory(prefix="wiggle-view-") as tmp:
+            profile = read_profile(compute_profile(path, Path(tmp) / "p.h5").output)
+        return _Loaded(path, "session", dataclasses.replace(profile, path=path), read_session(path))
+    if fmt == PROFILE_FORMAT:
+        return _Loaded(path, "profile", read_profile(path), None)
+    raise InputError(
+        path, "not a wiggle session or profile (HDF5 with format wiggle-session or wiggle-profile)"
+    )
+
+
+def _at(root: str, path: str) -> str:
+    """An entity path of ``root``'s (the file's stem when several files share a recording)."""
+    if not root:
+        return path
+    if path.startswith("world/"):
+        return f"world/{root}/{path[6:]}"
+    head, _, tail = path.partition("/")
+    return f"{head}/{root}/{tail}" if tail else f"{path}/{root}"
+
+
+def _log_item(
+    rr: Any,
+    rec: Any,
+    item: _Loaded,
+    root: str,
+    every_s: float | None,
+    on_warning: Callable[[str], None] | None,
+) -> None:
+    p = item.profile
+    t = np.asarray(p.t, dtype=float)
+    frames = Rotation.from_quat(p.rotation).as_matrix()
+    at = lambda path: _at(root, path)  # noqa: E731
+    if len(t) > 1:
+        rec.log(
+            at(scene.TRAJECTORY),
+            rr.LineStrips3D([p.position], colors=[(150, 150, 150)], radii=0.002),
+            static=True,
+        )
+    # Time series: every sample, one batch each.
+    gains = np.linalg.eigvalsh(p.stiffness)  # ascending: the order of the axes (descending)
+    diag = np.diagonal(p.stiffness, axis1=1, axis2=2)
+    columns = {at(path): gains[:, k] for k, path in enumerate(scene.PRINCIPAL)}
+    columns |= {at(path): diag[:, k] for k, path in enumerate(scene.DIAGONAL)}
+    s = item.session
+    force_base = None
+    if s is not None and s.samples.force is not None:
+        force_base = s.samples.force @ item.params.device.rotation.T
+        columns[at(scene.FORCE_NORM)] = np.linalg.norm(force_base, axis=1)
+    scene.send_series(rr, rec, t, columns)
+    # 3D: at most RATE_3D_HZ per second of recording time.
+    step = max(1, round(p.info.rate_hz / RATE_3D_HZ)) if p.info.rate_hz > 0 else 1
+    index = np.unique(np.r_[np.arange(0, len(t), step), len(t) - 1])
+    for i in index:
+        rec.set_time(scene.TIMELINE, duration=float(t[i]))
+        marker = s.samples.marker[i] if s is not None else None
+        force = force_base[i] if force_base is not None else None
+        _log_pose(rr, rec, root, p.position[i], marker, p.axes[i], frames[i], item.reach_m, force)
+    if every_s is not None and every_s > 0:
+        picks = np.searchsorted(t, np.arange(t[0], t[-1] + 1e-9, every_s))
+        picks = np.unique(np.clip(picks, 0, len(t) - 1))
+        rec.log(
+            at("world/trail"),
+            rr.Ellipsoids3D(
+                half_sizes=p.axes[picks],
+                quaternions=p.rotation[picks],
+                centers=p.position[picks],
+                colors=[scene.COMMANDED_RGBA],
+                fill_mode="MajorWireframe",
+            ),
+            static=True,
+        )
+    _log_trials(rr, rec, item, root, frames, on_warning)
+
+
+def _log_pose(rr, rec, root, ee, marker, axes, frame, reach, force) -> None:
+    if not root:
+        scene.log_pose(rr, rec, ee, marker, axes, frame, reach, force)
+        return
+    # The same entities, under the file's name.
+    rec.log(
+        _at(root, scene.COMMANDED),
+        rr.Ellipsoids3D(
+            half_sizes=[axes],
+            quaternions=[scene.frame_quaternion(frame)],
+            centers=[ee],
+            colors=[scene.COMMANDED_RGBA],
+            fill_mode="Solid",
+        ),
+    )
+    rec.log(_at(root, scene.EE), rr.Points3D([ee], radii=0.01, colors=[(40, 40, 40)]))
+    if marker is not None:
+        d = float(np.linalg.norm(marker - ee))
+        rec.log(
+            _at(root, scene.MARKER),
+            rr.Points3D([marker], radii=0.02, colors=[scene.marker_color(d, reach)]),
+        )
+
+
+def _log_trials(rr, rec, item: _Loaded, root: str, frames, on_warning) -> None:
+    p = item.profile
+    if not p.trials or not p.references:
+        return
+    refs = stored_references(p, item.path)
+    if refs is None:
+        return
+    by_id = refs.by_id()
+    at = lambda path: _at(root, path)  # noqa: E731
+    participant = item.path.stem
+    try:
+        scores, warnings = score_profile(p, refs, participant, path=item.path)
+    except InputError as exc:
+        if on_warning is not None:
+            on_warning(f"{item.path}: trials not scored ({exc.detail})")
+        scores, warnings = [], []
+    for w in warnings:
+        if on_warning is not None:
+            on_warning(w)
+    t = np.asarray(p.t, dtype=float)
+    for trial in p.trials:
+        ref = by_id.get(trial.reference)
+        if ref is None:
+            continue
+        rec.set_time(scene.TIMELINE, duration=float(trial.t_start))
+        i0 = int(np.clip(np.searchsorted(t, trial.t_start), 0, len(t) - 1))
+        rec.log(at(scene.EVENTS), rr.TextLog(f"trial {trial.trial + 1} start ({ref.id})"))
+        rec.log(
+            at(scene.REFERENCE),
+            rr.Ellipsoids3D(
+                half_sizes=[ref.axes],
+                quaternions=[scene.frame_quaternion(ref.frame)],
+                centers=[p.position[i0]],
+                colors=[scene.REFERENCE_RGBA],
+                fill_mode="MajorWireframe",
+            ),
+        )
+    for sc in scores:
+        ref = by_id[sc.reference]
+        # The demonstrated ellipsoid: the profile row of the last sample with t <= t_end.
+        i = int(np.clip(np.searchsorted(t, sc.t_end_s, side="right") - 1, 0, len(t) - 1))
+        rec.set_time(scene.TIMELINE, duration=float(sc.t_end_s))
+        text = (
+            f"trial {sc.trial + 1} ({sc.reference}): size accuracy {sc.size_accuracy_pct:.1f} %, "
+            f"orientation error {sc.orientation_error_deg:.1f} deg "
+            f"({sc.orientation_accuracy_pct:.1f} %)"
+        )
+        rec.log(at(scene.EVENTS), rr.TextLog(text))
+        rec.log(at("press"), rr.TextDocument(text))
+        rec.log(
+            at("world/press/commanded"),
+            rr.Ellipsoids3D(
+                half_sizes=[p.axes[i]],
+                quaternions=[p.rotation[i]],
+                centers=[p.position[i]],
+                colors=[scene.COMMANDED_RGBA],
+                fill_mode="Solid",
+            ),
+        )
+        rec.log(
+            at("world/press/reference"),
+            rr.Ellipsoids3D(
+                half_sizes=[ref.axes],
+                quaternions=[scene.frame_quaternion(ref.frame)],
+                centers=[p.position[i]],
+                colors=[scene.REFERENCE_RGBA],
+                fill_mode="MajorWireframe",
+            ),
+        )
+
+
+__all__ = ["view_files"]
