@@ -119,7 +119,13 @@ class LiveViewer:
             self._proc.kill()
             self._discard()
             raise ViewerUnavailable(f"the viewer did not start within {START_TIMEOUT_S:g} s")
-        kind, message = self._conn.recv()
+        try:
+            kind, message = self._conn.recv()
+        except EOFError:
+            kind, message = (
+                "error",
+                f"the viewer process exited at start (status {self._proc.exitcode})",
+            )
         if kind == "error":
             self._proc.join(timeout=10)
             self._discard()
