@@ -7,7 +7,7 @@ read with ``importlib.resources``; the repository keeps its one copy at the top 
 every package below ``wiggle/`` and ``cli/`` is found, none is listed by hand.
 """
 
-from setuptools import find_namespace_packages, find_packages, setup
+from setuptools import Extension, find_namespace_packages, find_packages, setup
 
 RENAMED = {"cli": "wiggle_cli", "profiles": "wiggle.profiles"}
 
@@ -21,7 +21,19 @@ for tree, name in RENAMED.items():
     packages.append(name)
     package_dir[name] = tree
 
+# The OpenHaptics servo callback in C (wiggle/devices/hd_servo.c). A plain shared library
+# loaded with ctypes, built with the system compiler where there is one: optional, so an
+# install without a compiler succeeds and wiggle uses its ctypes callback instead.
+servo = Extension(
+    "wiggle.devices._hd_servo",
+    sources=["wiggle/devices/hd_servo.c"],
+    extra_compile_args=["-O2", "-std=c11"],
+    libraries=["m"],
+    optional=True,
+)
+
 setup(
+    ext_modules=[servo],
     packages=packages,
     package_dir=package_dir,
     package_data={

@@ -82,6 +82,9 @@ class Stub:
             "stub_last_violation": (None, [ctypes.c_char_p, i]),
             "stub_call_log": (None, [ctypes.c_char_p, i]),
             "stub_init_name": (None, [ctypes.c_char_p, i]),
+            "stub_repeat_error": (None, [u, ul]),
+            "stub_force_norm_count": (ul, []),
+            "stub_force_norms": (i, [ctypes.POINTER(d), i]),
         }
         for name, (res, args) in sigs.items():
             fn = getattr(lib, name)
@@ -138,6 +141,14 @@ def stub(libhd) -> Iterator[Stub]:
     s = Stub(libhd)
     assert s.reset(), "a previous test left the stub's scheduler running"
     yield s
+
+
+@pytest.fixture(params=["c", "python"])
+def backend(request) -> str:
+    """Both servo callbacks: the compiled one (hd_servo.c) and the ctypes fallback."""
+    if request.param == "c" and oh.load_compiled() is None:
+        pytest.skip("the compiled servo callback was not built")
+    return request.param
 
 
 @pytest.fixture
@@ -353,7 +364,8 @@ def test_force_clamped_to_continuous_force(stub, make_source):
     src = make_source()
     src.start()
     src.send_force(np.array([3.0, 0.0, -4.0]))  # 5 N, far above the 0.88 N continuous force
-    assert wait_until(lambda: stub.force_count() > 5 and stub.force()[0] > 0)
+    # once ramped in, the clamp holds it at the continuous force
+    assert wait_until(lambda: np.linalg.norm(stub.force()) >= STUB_CONT_FORCE_N * (1 - 1e-12))
     f = stub.force()
     assert np.linalg.norm(f) == pytest.approx(STUB_CONT_FORCE_N, rel=1e-12)
     np.testing.assert_allclose(f / np.linalg.norm(f), [0.6, 0.0, -0.8], atol=1e-12)
@@ -407,7 +419,7 @@ def test_scheduler_failure_releases_the_device(stub, make_source):
     src = make_source()
     with pytest.raises(DeviceLost, match=r"hdStartScheduler: HD_TIMER_ERROR \(0x0304"):
         src.start()
-    assert stub.log()[-3:] == ["hdUnschedule", "hdStopScheduler", "hdDisableDevice"]
+    assert stub.log()[-3:] == ["hdStopScheduler", "hdUnschedule", "hdDisableDevice"]
     assert stub.force_count() == 0
     stub.assert_clean()
 
@@ -420,26 +432,81 @@ def test_bad_continuous_force_is_refused(stub, make_source):
 
 
 @pytest.mark.parametrize("where", ["end", "begin"])
-def test_error_mid_run_zeroes_force_and_loses_device(stub, make_source, where):
-    src = make_source()
+@pytest.mark.parametrize("code", [0x0302, 0x0304, 0x0300])  # COMM, TIMER, DEVICE_FAULT
+def test_fatal_error_mid_run_zeroes_force_and_loses_device(stub, make_source, where, code, backend):
+    src = make_source(backend=backend, force_ramp_s=0.0)
     src.start()
     src.send_force(np.array([0.0, 0.5, 0.0]))
     assert wait_until(lambda: stub.force()[1] == 0.5)
     inject = stub.inject_error if where == "end" else stub.inject_error_at_begin
-    inject(0x0203, 9)  # HD_EXCEEDED_MAX_VELOCITY
+    inject(code, 9)
     assert wait_until(lambda: stub.callbacks_active() == 0)  # the callback ended itself
     np.testing.assert_array_equal(stub.force(), np.zeros(3))  # and left zero force
     with pytest.raises(DeviceLost) as exc:
         src.read(0.0)
-    assert "HD_EXCEEDED_MAX_VELOCITY" in str(exc.value) and "0x0203" in str(exc.value)
+    assert oh.error_name(code) in str(exc.value) and f"0x{code:04X}" in str(exc.value)
     n = stub.force_count()
     src.send_force(np.array([0.0, 0.5, 0.0]))  # ignored: nothing runs any more
     src.stop()
     src.stop()
     assert stub.force_count() == n
     np.testing.assert_array_equal(stub.force(), np.zeros(3))
-    assert "hdUnschedule" not in stub.log()  # the callback had finished already
-    assert stub.log()[-2:] == ["hdStopScheduler", "hdDisableDevice"]
+    assert stub.log()[-3:] == ["hdStopScheduler", "hdUnschedule", "hdDisableDevice"]
+
+
+def norms(stub, n=8192) -> np.ndarray:
+    out = (ctypes.c_double * n)()
+    k = stub.lib.stub_force_norms(out, n)
+    return np.array(out[:k])
+
+
+@pytest.mark.parametrize("where", ["end", "begin"])
+@pytest.mark.parametrize("code", [0x0201, 0x0202, 0x0203, 0x0204])  # force errors
+def test_force_error_pauses_and_ramps_back(stub, make_source, where, code, backend):
+    """hduIsForceError codes: force off for that tick, back in over the ramp, recording on."""
+    src = make_source(backend=backend, force_ramp_s=0.2, force_clear_s=0.05)
+    src.start()
+    f = np.array([0.0, 0.5, 0.0])
+    src.send_force(f)
+    assert wait_until(lambda: np.array_equal(stub.force(), f))
+    before = stub.force_norm_count()
+    inject = stub.inject_error if where == "end" else stub.inject_error_at_begin
+    inject(code, 7)
+    # back to the full force, through a ramp, the callback never ending
+    assert wait_until(lambda: stub.force_norm_count() > before + 400)
+    assert stub.callbacks_active() == 1
+    after = norms(stub)[-(stub.force_norm_count() - before) :]
+    zero = np.flatnonzero(after == 0.0)
+    assert len(zero) >= 50  # off for at least the clear time (50 ticks)
+    ramp = after[zero[-1] :]
+    assert ramp[-1] == pytest.approx(0.5)
+    steps = np.diff(ramp[: np.argmax(ramp >= 0.5) + 1])
+    assert steps.max() <= 0.5 / (0.2 * 1000) * 1.0001  # never a step: 0.2 s at 1 kHz
+    assert np.all(steps >= -1e-15)
+    (warning,) = src.take_warnings()
+    assert warning.code == code and warning.name == oh.error_name(code) and warning.count == 1
+    assert src.read(0.0).seq > 0  # still a live device
+    assert src.take_warnings() == []
+
+
+def test_warm_motors_keep_the_force_off_until_they_clear(stub, make_source, backend):
+    src = make_source(backend=backend, force_ramp_s=0.1, force_clear_s=0.02, warm_clear_s=0.2)
+    src.start()
+    f = np.array([0.4, 0.0, 0.0])
+    src.send_force(f)
+    assert wait_until(lambda: np.array_equal(stub.force(), f))
+    before = stub.force_norm_count()
+    stub.repeat_error(0x0200, 300)  # HD_WARM_MOTORS on 300 ticks in a row
+    assert wait_until(lambda: stub.force_norm_count() > before + 700)
+    after = norms(stub)[-(stub.force_norm_count() - before) :]
+    first_zero = int(np.argmax(after == 0.0))
+    back = first_zero + int(np.argmax(after[first_zero:] > 0.0))
+    # off while the motors are warm (300 ticks) and for warm_clear_s after (200 ticks)
+    assert back - first_zero >= 300 + 200 - 5
+    assert after[-1] == pytest.approx(0.4)
+    (spell,) = src.take_warnings()  # one spell of 300 ticks, more than the ring holds
+    assert spell.name == "HD_WARM_MOTORS" and spell.count == 300
+    assert stub.callbacks_active() == 1
 
 
 def test_stalled_servo_times_out(stub, make_source):
@@ -455,18 +522,28 @@ def test_stalled_servo_times_out(stub, make_source):
 # ---- stopping --------------------------------------------------------------------------
 
 
-def test_stop_sends_zero_force_and_is_idempotent(stub, make_source):
+def test_stop_ramps_the_force_out_and_is_idempotent(stub, make_source, backend):
     interval = sys.getswitchinterval()
-    src = make_source()
+    src = make_source(backend=backend, force_ramp_s=0.1)
     src.start()
-    assert sys.getswitchinterval() == pytest.approx(0.0005)
+    # only the Python callback needs the GIL handed over sooner
+    expected = 0.0005 if backend == "python" else interval
+    assert sys.getswitchinterval() == pytest.approx(expected)
+    assert src.servo_backend == backend
     src.send_force(np.array([0.3, 0.2, -0.1]))
     assert wait_until(lambda: stub.force()[0] == 0.3)
+    full = float(np.linalg.norm([0.3, 0.2, -0.1]))
+    before = stub.force_norm_count()
     src.stop()
     np.testing.assert_array_equal(stub.force(), np.zeros(3))
     assert stub.force_norm_at_unschedule() == 0.0  # zero was applied before unscheduling
+    out = norms(stub)[-(stub.force_norm_count() - before) :]
+    assert len(out) >= 100  # 0.1 s at 1 kHz: a ramp, not a step
+    assert np.all(np.diff(out) <= 1e-15) and out[-1] == 0.0
+    assert np.abs(np.diff(out)).max() <= full / 100 * 1.0001
     log = stub.log()
-    assert log[-3:] == ["hdUnschedule", "hdStopScheduler", "hdDisableDevice"]
+    # the SDK examples' order: stop the scheduler, unschedule, disable
+    assert log[-3:] == ["hdStopScheduler", "hdUnschedule", "hdDisableDevice"]
     stub.assert_clean()
     src.stop()
     assert stub.log() == log  # the second stop touches nothing

@@ -89,6 +89,7 @@ typedef HDCallbackCode (*HDSchedulerCallback)(void *pUserData);
 #define HD_DEVICE_VENDOR 0x2503
 #define HD_DEVICE_SERIAL_NUMBER 0x2504
 #define HD_USABLE_WORKSPACE_DIMENSIONS 0x2551
+#define HD_UPDATE_RATE 0x2600
 #define HD_NOMINAL_MAX_FORCE 0x2603
 #define HD_NOMINAL_MAX_CONTINUOUS_FORCE 0x2604
 #define HD_CURRENT_FORCE 0x2700
@@ -146,6 +147,11 @@ static struct {
     HDErrorInfo errors[MAX_ERRORS];
     int nerrors;
     HDerror inject_end, inject_begin, fail_init, fail_scheduler;
+    HDerror repeat_code; /* pushed at every hdEndFrame while repeat_ticks > 0 */
+    unsigned long repeat_ticks;
+    /* the norm of every force written, a ring (tests of ramps) */
+    double force_norms[8192];
+    unsigned long n_force_norms;
     int inject_internal, fail_init_internal;
     /* checks */
     unsigned long violations;
@@ -299,6 +305,10 @@ EXPORT void hdEndFrame(HHD hHD)
             push_error(HD_ILLEGAL_END, 0);
         }
         S.in_frame = 0;
+        if (S.repeat_ticks > 0) {
+            push_error(S.repeat_code, 0);
+            S.repeat_ticks--;
+        }
         if (S.inject_end) {
             push_error(S.inject_end, S.inject_internal);
             S.inject_end = 0;
@@ -408,7 +418,9 @@ EXPORT void hdGetIntegerv(HDenum pname, HDint *params)
     if (!params) {
         violation("hdGetIntegerv(0x%X, NULL)", pname);
     } else if (need_device("hdGetIntegerv", 0, 0)) {
-        if (pname == HD_CURRENT_BUTTONS) {
+        if (pname == HD_UPDATE_RATE) {
+            params[0] = 1000; /* the stub's servo runs at 1 kHz */
+        } else if (pname == HD_CURRENT_BUTTONS) {
             if (!S.in_frame)
                 violation("hdGetIntegerv(HD_CURRENT_BUTTONS) outside a frame");
             params[0] = S.buttons;
@@ -457,6 +469,8 @@ EXPORT void hdSetDoublev(HDenum pname, const HDdouble *params)
                 S.forces_while_disabled++;
             if (!(n <= S.max_force_norm)) /* also records NaN */
                 S.max_force_norm = n;
+            S.force_norms[S.n_force_norms % 8192] = n;
+            S.n_force_norms++;
         } else {
             violation("hdSetDoublev(0x%X): parameter the stub does not know", pname);
             push_error(HD_INVALID_ENUM, 0);
@@ -646,6 +660,8 @@ SETTER(stub_inject_error_at_begin(unsigned code, int internal), S.inject_begin =
 SETTER(stub_fail_init(unsigned code, int internal), S.fail_init = code;
        S.fail_init_internal = internal)
 SETTER(stub_fail_scheduler(unsigned code), S.fail_scheduler = code)
+SETTER(stub_repeat_error(unsigned code, unsigned long ticks), S.repeat_code = code;
+       S.repeat_ticks = ticks)
 SETTER(stub_pause_servo(int paused), S.paused = paused)
 SETTER(stub_last_force(double out[3]), memcpy(out, S.last_force, 3 * sizeof(double)))
 
@@ -670,6 +686,21 @@ GETTER(int, stub_device_initialized, S.initialized)
 GETTER(int, stub_force_output_enabled, S.force_output)
 GETTER(unsigned, stub_last_priority, S.last_priority)
 GETTER(int, stub_pending_errors, S.nerrors)
+GETTER(unsigned long, stub_force_norm_count, S.n_force_norms)
+
+/* The last n force norms written (oldest first), n <= 8192; returns how many. */
+EXPORT int stub_force_norms(double *out, int n)
+{
+    int k = 0;
+    pthread_mutex_lock(&mu);
+    unsigned long total = S.n_force_norms, first = total > (unsigned long)n ? total - n : 0;
+    if (total - first > 8192)
+        first = total - 8192;
+    for (unsigned long i = first; i < total; i++)
+        out[k++] = S.force_norms[i % 8192];
+    pthread_mutex_unlock(&mu);
+    return k;
+}
 
 EXPORT int stub_callbacks_active(void)
 {

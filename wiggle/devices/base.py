@@ -52,6 +52,26 @@ class DeviceSample:
 
 
 @dataclass(frozen=True)
+class DeviceWarning:
+    """A recoverable device error: the force was paused and ramps back in once it clears.
+
+    Attributes
+    ----------
+    t_host : when the device first reported it, host monotonic clock, s.
+    code : the device's error code (OpenHaptics: an HD_* force error).
+    name : the code's name (``"HD_EXCEEDED_MAX_VELOCITY"``).
+    count : how many ticks reported it in a row (a warm-motor spell reports every tick).
+    t_last : when it was reported last, s.
+    """
+
+    t_host: float
+    code: int
+    name: str
+    count: int = 1
+    t_last: float = float("nan")
+
+
+@dataclass(frozen=True)
 class OperatorView:
     """What the operator sees on the screen (paper II-B), for the simulated operator.
 

@@ -87,11 +87,13 @@ import sys
 import time
 import weakref
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from typing import Any, NamedTuple
 
 import numpy as np
 
-from wiggle.devices.base import DeviceLost, DeviceSample, OperatorView, SourceStats
+from wiggle.devices.base import DeviceLost, DeviceSample, DeviceWarning, OperatorView, SourceStats
+from wiggle.devices.hd_servo import ServoExchange, ServoState, load_compiled, python_callback
 
 # ---- HD API values (sources: module docstring) ----------------------------------------------
 
@@ -121,6 +123,7 @@ HD_ERROR_NAMES: dict[int, str] = {
     0x0600: "HD_INVALID_LICENSE",
 }
 
+HD_UPDATE_RATE = 0x2600
 HD_CURRENT_BUTTONS = 0x2000
 HD_CURRENT_POSITION = 0x2050
 HD_DEVICE_MODEL_TYPE = 0x2501
@@ -140,6 +143,9 @@ HD_CALLBACK_CONTINUE = 1
 
 HD_INVALID_HANDLE = 0xFFFFFFFF
 HD_DEFAULT_DEVICE = None  # NULL: the device configured as default in Touch Setup
+
+#: Force warnings of one code this close together are one spell (one event), s.
+COALESCE_S = 0.05
 
 #: Environment variable naming the library file, checked before the system search.
 LIBRARY_ENV = "WIGGLE_LIBHD"
@@ -246,17 +252,6 @@ def load_library(path: str) -> ctypes.CDLL:
     return lib
 
 
-class _Snapshot(NamedTuple):
-    """One servo tick's reading (replaced whole, never mutated)."""
-
-    tick: int  # servo ticks since start, 1 = first
-    x_mm: float  # HD_CURRENT_POSITION, mm, device frame
-    y_mm: float
-    z_mm: float
-    buttons: int  # HD_CURRENT_BUTTONS
-    t_host: float  # time.monotonic() at the tick, s
-
-
 class _HDError(NamedTuple):
     """An error the device reported (code None: the servo callback itself failed)."""
 
@@ -312,8 +307,13 @@ class OpenHapticsSource:
     start_timeout_s : how long ``start()`` waits for the first servo tick, s.
     library : path of libHD; None uses ``$WIGGLE_LIBHD``, then the system search, then
         ``libHD.so``.
-    gil_switch_interval : ``sys.setswitchinterval`` value (s) while started, so the servo
-        thread gets the GIL within a servo period; None leaves it alone.
+    gil_switch_interval : ``sys.setswitchinterval`` value (s) while started with the Python
+        callback, so the servo thread gets the GIL within a servo period; None leaves it alone.
+    force_ramp_s : the force ramps in (start, recovery) and out (stop) over this long, s.
+    force_clear_s, warm_clear_s : after a force error (warm motors), the force stays off
+        until none came for this long, s, then ramps back in.
+    backend : ``"c"`` (the compiled callback, hd_servo.c), ``"python"`` (ctypes), or
+        ``"auto"`` (the compiled one where it was built).
 
     Attributes
     ----------
@@ -334,6 +334,10 @@ class OpenHapticsSource:
         start_timeout_s: float = 2.0,
         library: str | os.PathLike[str] | None = None,
         gil_switch_interval: float | None = 0.0005,
+        force_ramp_s: float = 0.5,
+        force_clear_s: float = 0.1,
+        warm_clear_s: float = 1.0,
+        backend: str = "auto",
     ) -> None:
         self.device = None if device in (None, "", DEFAULT_DEVICE_NAME) else device
         self.name = f"openhaptics:{self.device or DEFAULT_DEVICE_NAME}"
@@ -354,6 +358,14 @@ class OpenHapticsSource:
         self.start_timeout_s = float(start_timeout_s)
         self._library = library
         self._gil_switch_interval = gil_switch_interval
+        if backend not in ("auto", "c", "python"):
+            raise ValueError(f"backend must be auto, c or python, got {backend!r}")
+        if not (force_ramp_s >= 0 and force_clear_s > 0 and warm_clear_s > 0):
+            raise ValueError("force_ramp_s must be >= 0, force_clear_s and warm_clear_s > 0 (s)")
+        self.backend = backend
+        self.force_ramp_s = float(force_ramp_s)
+        self.force_clear_s = float(force_clear_s)
+        self.warm_clear_s = float(warm_clear_s)
         self.stats = SourceStats()
         self._lib: ctypes.CDLL | None = None
         self._lib_path = ""
@@ -368,15 +380,14 @@ class OpenHapticsSource:
         self._scheduler_started = False
         self._started = False
         self._zero_mm = (0.0, 0.0, 0.0)
-        # Shared with the servo thread by reference swaps only (see the module docstring).
-        self._force: tuple[float, float, float] = (0.0, 0.0, 0.0)  # commanded, N
-        self._snapshot: _Snapshot | None = None
-        self._servo_error: _HDError | None = None
-        self._final_zero_frame = False  # an error ended a frame: one more frame, zero force
-        self._callback_done = False  # the callback returned HD_CALLBACK_DONE
-        self._tick = 0
-        self._clamped = 0
+        # The servo callback's state (wiggle/devices/hd_servo.py): shared lock-free.
+        self._state = ServoState()
+        self._exchange = ServoExchange(self._state)
+        self._callback_error: str | None = None  # the Python callback itself failed
+        self._warnings: list[DeviceWarning] = []
         self._force_limit = 0.0  # N, nominal max continuous force
+        self.update_rate_hz = 1000.0
+        self.servo_backend = ""
         self._saved_switch_interval: float | None = None
 
     # ---- DeviceSource -------------------------------------------------------------------------
@@ -425,15 +436,17 @@ class OpenHapticsSource:
         Raises
         ------
         DeviceLost
-            the servo callback recorded a device error, or its newest reading is older
-            than ``timeout_s``.
+            the servo callback ended on a communication, timer, scheduler or device error,
+            or its newest reading is older than ``timeout_s``. (Force errors do not end it:
+            :meth:`take_warnings`.)
         """
         if not self._started:
             raise RuntimeError(f"{self.name}: read() before start()")
-        err = self._servo_error
+        err = self._fatal()
         if err is not None:
-            raise DeviceLost(f"{self.name}: {err.describe()}")
-        snap = self._snapshot
+            raise DeviceLost(f"{self.name}: {err}")
+        self._collect_warnings()
+        snap = self._exchange.sample()
         age = math.inf if snap is None else time.monotonic() - snap.t_host
         if age > self.timeout_s:
             raise DeviceLost(
@@ -444,13 +457,21 @@ class OpenHapticsSource:
         pos = np.array([snap.x_mm - zx, snap.y_mm - zy, snap.z_mm - zz]) / _MM_PER_M
         return DeviceSample(position=pos, buttons=snap.buttons, seq=snap.tick)
 
+    def take_warnings(self) -> list[DeviceWarning]:
+        """The force errors the servo met since the last call (the recording goes on: the
+        force was zeroed and ramps back in once they clear)."""
+        self._collect_warnings()
+        out, self._warnings = self._warnings, []
+        return out
+
     def send_force(self, force: np.ndarray) -> None:
         """Command the force for the next servo ticks.
 
         Parameters
         ----------
         force : (3,) N, OpenHaptics device frame, already clamped by the caller. The servo
-            clamps its norm again to the device's nominal max continuous force.
+            ramps it (start, recovery, stop) and clamps its norm again to the device's
+            nominal max continuous force.
 
         Raises
         ------
@@ -459,27 +480,30 @@ class OpenHapticsSource:
         """
         f = np.asarray(force, dtype=float)
         if f.shape != (3,) or not np.all(np.isfinite(f)):
-            self._force = (0.0, 0.0, 0.0)
+            self._exchange.command(0.0, 0.0, 0.0)
             raise ValueError(f"{self.name}: force must be 3 finite numbers (N), got {force!r}")
-        self._force = (float(f[0]), float(f[1]), float(f[2]))
+        self._exchange.command(float(f[0]), float(f[1]), float(f[2]))
 
     def observe(self, view: OperatorView) -> None:
         """Nothing: the operator looks at the screen, not at us."""
 
     def stop(self) -> None:
-        """Zero force, then unschedule, stop the scheduler, disable the device.
+        """Ramp the force out, then stop the scheduler, unschedule, disable the device (the
+        SDK examples' order): zero force is in effect before ``hdStopScheduler``.
 
-        Waits (at most ``timeout_s``) for a servo tick to apply the zero force. Safe to call
-        twice, before ``start()`` and after errors; never raises for device errors.
+        Waits at most ``force_ramp_s + timeout_s`` for the ramp. Safe to call twice, before
+        ``start()`` and after errors; never raises for device errors.
         """
         if not self._started:
             return
-        self._force = (0.0, 0.0, 0.0)
-        if self._sched is not None and not self._callback_done:
-            t0 = self._tick
-            # Two ticks: the second one began after the zero force was stored. After an
-            # error the callback instead finishes with its zero-force frame.
-            _wait_for(lambda: self._callback_done or self._tick >= t0 + 2, self.timeout_s)
+        st = self._state
+        self._exchange.command(0.0, 0.0, 0.0)
+        st.stop = 1
+        if self._sched is not None:
+            _wait_for(lambda: bool(st.ramped_out or st.done), self.force_ramp_s + self.timeout_s)
+            # one more tick after the ramp: the zero force has been written
+            t0 = st.tick
+            _wait_for(lambda: bool(st.done) or st.tick >= t0 + 1, self.timeout_s)
         self._shutdown()
 
     def device_info(self) -> dict[str, Any]:
@@ -561,18 +585,55 @@ class OpenHapticsSource:
         lib.hdEnable(HD_FORCE_OUTPUT)
         self._raise_on_error("hdEnable(HD_FORCE_OUTPUT)")
 
-        if self._gil_switch_interval is not None:
-            self._saved_switch_interval = sys.getswitchinterval()
-            sys.setswitchinterval(self._gil_switch_interval)
+        # The servo rate, not an assumed 1 kHz: ramps and recovery times are in ticks.
+        rate = (ctypes.c_int * 1)()
+        lib.hdGetIntegerv(HD_UPDATE_RATE, rate)
+        if self._pop_error("hdGetIntegerv(HD_UPDATE_RATE)") is None and rate[0] > 0:
+            self.update_rate_hz = float(rate[0])
+        self._info["update_rate_hz"] = self.update_rate_hz
 
-        # The ctypes callback object must outlive the scheduling: libHD keeps only the
-        # C pointer, and a collected thunk would crash the servo thread.
-        self._pos_buf = (ctypes.c_double * 3)()
-        self._btn_buf = (ctypes.c_int * 1)()
-        self._force_buf = (ctypes.c_double * 3)()
-        self._callback = HDSchedulerCallback(self._servo_tick)
+        st = self._state
+        for field, fn in (
+            ("begin_frame", lib.hdBeginFrame),
+            ("end_frame", lib.hdEndFrame),
+            ("get_doublev", lib.hdGetDoublev),
+            ("get_integerv", lib.hdGetIntegerv),
+            ("set_doublev", lib.hdSetDoublev),
+            ("get_error", lib.hdGetError),
+        ):
+            setattr(st, field, ctypes.cast(fn, ctypes.c_void_p).value)
+        st.handle = self._handle
+        st.force_limit = cont_force
+        f = self.update_rate_hz
+        st.ramp_step = 1.0 if self.force_ramp_s <= 0 else 1.0 / (self.force_ramp_s * f)
+        st.clear_ticks = max(1, round(self.force_clear_s * f))
+        st.warm_clear_ticks = max(1, round(self.warm_clear_s * f))
+        st.quiet = st.clear_ticks  # at start the force ramps in at once
+        st.gain = 0.0
+
+        compiled = load_compiled() if self.backend in ("auto", "c") else None
+        if self.backend == "c" and compiled is None:
+            raise DeviceLost(
+                f"{self.name}: the compiled servo callback was not built (no C compiler at install?); use the python backend"
+            )
+        # The callback object must outlive the scheduling: libHD keeps only the C pointer.
+        if compiled is not None:
+            self.servo_backend = "c"
+            self._servo_lib = compiled
+            address = ctypes.cast(compiled.wg_servo_callback, ctypes.c_void_p).value
+            self._callback = HDSchedulerCallback(address)
+        else:
+            self.servo_backend = "python"
+            if self._gil_switch_interval is not None:
+                # A Python callback needs the GIL every tick: hand it over sooner.
+                self._saved_switch_interval = sys.getswitchinterval()
+                sys.setswitchinterval(self._gil_switch_interval)
+            self._callback = HDSchedulerCallback(self._python_tick(python_callback(lib, st)))
+        self._info["servo_callback"] = self.servo_backend
         self._sched = int(
-            lib.hdScheduleAsynchronous(self._callback, None, HD_MAX_SCHEDULER_PRIORITY)
+            lib.hdScheduleAsynchronous(
+                self._callback, ctypes.addressof(st), HD_MAX_SCHEDULER_PRIORITY
+            )
         )
         self._raise_on_error("hdScheduleAsynchronous")
         lib.hdStartScheduler()
@@ -580,14 +641,15 @@ class OpenHapticsSource:
         self._raise_on_error("hdStartScheduler")
 
         if not _wait_for(
-            lambda: self._snapshot is not None or self._callback_done, self.start_timeout_s
+            lambda: self._exchange.sample() is not None or bool(st.done), self.start_timeout_s
         ):
             raise DeviceLost(
                 f"{self.name}: the HD servo scheduler did not run within {self.start_timeout_s:g} s"
             )
-        if self._servo_error is not None:
-            raise DeviceLost(f"{self.name}: {self._servo_error.describe()}")
-        snap = self._snapshot
+        err = self._fatal()
+        if err is not None:
+            raise DeviceLost(f"{self.name}: {err}")
+        snap = self._exchange.sample()
         assert snap is not None
         self._zero_mm = (
             self._zero_given if self._zero_given is not None else (snap.x_mm, snap.y_mm, snap.z_mm)
@@ -595,19 +657,23 @@ class OpenHapticsSource:
         self._info["zero_position"] = [v / _MM_PER_M for v in self._zero_mm]
 
     def _shutdown(self) -> None:
-        """Release whatever ``_open`` acquired, in the HD API's order; never raises."""
+        """Release whatever ``_open`` acquired, in the SDK examples' order; never raises."""
         lib = self._lib
+        st = self._state
+        st.stop = 1
+        self._exchange.command(0.0, 0.0, 0.0)
         if lib is not None:
-            self._force = (0.0, 0.0, 0.0)
-            if self._sched is not None and not self._callback_done:
-                lib.hdUnschedule(self._sched)
             if self._scheduler_started:
                 lib.hdStopScheduler()
+            if self._sched is not None:
+                lib.hdUnschedule(self._sched)
             if self._handle is not None:
                 lib.hdDisableDevice(self._handle)
             self._drain_errors()  # errors of the teardown itself change nothing now
-        self.stats.bump("servo_ticks", self._tick)
-        self.stats.bump("force_clamped", self._clamped)
+        self._collect_warnings()
+        self.stats.bump("servo_ticks", int(st.tick))
+        self.stats.bump("force_clamped", int(st.clamped))
+        self.stats.bump("force_warnings", int(st.n_warnings))
         if self._saved_switch_interval is not None:
             sys.setswitchinterval(self._saved_switch_interval)
             self._saved_switch_interval = None
@@ -617,71 +683,41 @@ class OpenHapticsSource:
         self._started = False
         _LIVE.discard(self)
 
-    # ---- the servo callback (HD scheduler thread, 1 kHz) --------------------------------------
+    def _fatal(self) -> str | None:
+        """What ended the servo callback, one line, or None while it runs."""
+        st = self._state
+        if self._callback_error is not None:
+            return self._callback_error
+        code = int(st.fatal_code)
+        if not code:
+            return None
+        text = _decode(self._lib.hdGetErrorString(code)) if self._lib is not None else ""
+        return _HDError(code, int(st.fatal_internal), "servo", text).describe()
 
-    def _servo_tick(self, _user_data: int | None) -> int:
-        # Nothing may propagate into C: ctypes would print the traceback and return 0.
-        try:
-            return self._servo_frame()
-        except BaseException as exc:
-            self._force = (0.0, 0.0, 0.0)
-            self._servo_error = _HDError(None, 0, "servo callback", f"{type(exc).__name__}: {exc}")
-            self._callback_done = True
-            return HD_CALLBACK_DONE
+    def _collect_warnings(self) -> None:
+        new, lost = self._exchange.warnings()
+        for k, (t_host, code) in enumerate(new):
+            last = self._warnings[-1] if self._warnings else None
+            extra = lost if k == 0 else 0  # lost ones precede the first kept one
+            if last is not None and last.code == code and t_host - last.t_last <= COALESCE_S:
+                self._warnings[-1] = replace(last, count=last.count + 1 + extra, t_last=t_host)
+            else:
+                self._warnings.append(
+                    DeviceWarning(t_host, code, error_name(code), 1 + extra, t_host)
+                )
 
-    def _servo_frame(self) -> int:
-        lib = self._lib
-        h = self._handle
-        buf = self._force_buf
-        assert lib is not None and h is not None
-        if self._final_zero_frame:
-            # The previous frame ended with an error, after its force had been sent; this
-            # frame sends zero. (A second frame in that tick would break HD_ONE_FRAME_LIMIT.)
-            buf[0] = buf[1] = buf[2] = 0.0
-            lib.hdBeginFrame(h)
-            lib.hdSetDoublev(HD_CURRENT_FORCE, buf)
-            lib.hdEndFrame(h)
-            self._drain_errors()
-            self._callback_done = True
-            return HD_CALLBACK_DONE
+    def _python_tick(self, frame: Callable[[], int]) -> Callable[[int | None], int]:
+        def tick(_user_data: int | None) -> int:
+            # Nothing may propagate into C: ctypes would print the traceback and return 0.
+            try:
+                return frame()
+            except BaseException as exc:
+                self._exchange.command(0.0, 0.0, 0.0)
+                self._callback_error = f"servo callback: {type(exc).__name__}: {exc}"
+                self._state.done = 1
+                return HD_CALLBACK_DONE
 
-        err: _HDError | None = None
-        safe = False
-        lib.hdBeginFrame(h)
-        try:
-            lib.hdGetDoublev(HD_CURRENT_POSITION, self._pos_buf)
-            lib.hdGetIntegerv(HD_CURRENT_BUTTONS, self._btn_buf)
-            err = self._pop_error("servo frame (reading the device)")
-            if err is None:
-                fx, fy, fz = self._force  # one reference read: a consistent triple
-                n2 = fx * fx + fy * fy + fz * fz
-                lim = self._force_limit
-                if n2 > lim * lim:  # safety net: the loop should have clamped already
-                    s = lim / math.sqrt(n2)
-                    fx, fy, fz = fx * s, fy * s, fz * s
-                    self._clamped += 1
-                buf[0], buf[1], buf[2] = fx, fy, fz
-                safe = True
-        finally:
-            if not safe:
-                buf[0] = buf[1] = buf[2] = 0.0
-            lib.hdSetDoublev(HD_CURRENT_FORCE, buf)
-            lib.hdEndFrame(h)
-        if err is not None:
-            self._force = (0.0, 0.0, 0.0)
-            self._servo_error = err
-            self._callback_done = True
-            return HD_CALLBACK_DONE
-        err = self._pop_error("servo frame (sending the force)")
-        if err is not None:
-            self._force = (0.0, 0.0, 0.0)
-            self._servo_error = err
-            self._final_zero_frame = True
-            return HD_CALLBACK_CONTINUE
-        self._tick += 1
-        p = self._pos_buf
-        self._snapshot = _Snapshot(self._tick, p[0], p[1], p[2], self._btn_buf[0], time.monotonic())
-        return HD_CALLBACK_CONTINUE
+        return tick
 
     # ---- helpers ------------------------------------------------------------------------------
 
