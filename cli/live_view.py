@@ -75,4 +75,8 @@ def render_status(s: LiveStatus, k_min: float, k_max: float) -> Panel:
     )
     facts.append(f"   force {np.linalg.norm(s.force_n):.2f} N {_direction(s.force_n)}\n")
     facts.append(f"loop {s.loop_rate_hz:7.1f} Hz   jitter p99 {s.jitter_ms:.2f} ms", style="dim")
+    if s.device_warnings:
+        facts.append(
+            f"\ndevice force errors {s.device_warnings} (force paused, ramped back)", style="yellow"
+        )
     return Panel(Group(head, stiff, axes, facts), title="wiggle record", border_style="blue")

@@ -220,6 +220,12 @@ def print_summary(s: RecordSummary) -> None:
     out.print(f"stopped: {s.stop_reason}", highlight=False)
     if s.period_p99_error_ms:
         out.print(f"loop period error p99 {s.period_p99_error_ms:.3f} ms", highlight=False)
+    if s.device_warnings:
+        out.print(
+            f"device force errors: {s.device_warnings} (force paused and ramped back; "
+            "stored as device_warning events)",
+            highlight=False,
+        )
     dropped = {k: v for k, v in s.source_counts.items() if v}
     if dropped:
         err.print("source: " + ", ".join(f"{k} {v}" for k, v in dropped.items()), highlight=False)

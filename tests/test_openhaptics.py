@@ -632,3 +632,41 @@ def test_wiggle_record_with_the_openhaptics_source(libhd, tmp_path):
     assert s.info.device_info["max_continuous_force"] == pytest.approx(0.88)
     assert s.info.params["device"]["frame"] == "touch"
     np.testing.assert_allclose(s.samples.device, 0.0, atol=1e-12)  # the stub holds still
+
+
+def test_recorder_keeps_going_through_force_errors_and_stops_on_comm_loss(
+    stub, make_source, tmp_path, backend
+):
+    """Force errors become device_warning events while the recording goes on; a
+    communication error ends it with zero force and the session kept."""
+    import threading
+
+    from wiggle.params import Params
+    from wiggle.recorder import Recorder, RecordOptions
+    from wiggle.session import read_session
+
+    stub.set_sine(5.0, 1.0)  # 5 mm at 1 Hz: the loop sends a restoring force
+    src = make_source(backend=backend, force_ramp_s=0.05, force_clear_s=0.02)
+    out = tmp_path / "s.h5"
+    rec = Recorder(src, Params(), out, options=RecordOptions(duration_s=3.0))
+
+    def faults():
+        time.sleep(0.5)
+        stub.inject_error(0x0203, 1)  # HD_EXCEEDED_MAX_VELOCITY: recoverable
+        time.sleep(0.4)
+        stub.repeat_error(0x0200, 150)  # warm motors for 150 ticks
+        time.sleep(0.6)
+        stub.inject_error(0x0302, 2)  # HD_COMM_ERROR: the end
+
+    threading.Thread(target=faults, daemon=True).start()
+    summary = rec.run()
+    assert summary.device_lost and "HD_COMM_ERROR" in summary.stop_reason
+    assert summary.device_warnings == 2
+    s = read_session(out)
+    assert s.info.complete and 1.2 < s.samples.t[-1] < 2.5  # went on past both force errors
+    kinds = list(s.events.kind)
+    warnings = [r for k, r in zip(kinds, s.events.reference, strict=True) if k == "device_warning"]
+    assert warnings[0] == "HD_EXCEEDED_MAX_VELOCITY (0x0203) x1"
+    assert warnings[1].startswith("HD_WARM_MOTORS (0x0200) x")
+    assert 100 <= int(warnings[1].rsplit("x", 1)[1]) <= 150  # one spell, every tick counted
+    np.testing.assert_array_equal(stub.force(), np.zeros(3))

@@ -15,6 +15,7 @@ A parameter file has three tables; every key carries its unit in its name::
     force_min_n = 0.2             # f_hd,min at x_hd
     force_max_n = 0.8             # f_hd,max at x_hd
     force_limit_n = 0.88          # |f_hd| is always clamped to this
+    force_ramp_s = 0.5            # the force ramps in and out (start, recovery, stop) over this
 
     [device]
     frame = "identity"            # device-to-base rotation: "identity", "touch" or [qx, qy, qz, qw]
@@ -66,6 +67,7 @@ class HapticParams:
     force_min_n: float = 0.2
     force_max_n: float = 0.8
     force_limit_n: float = 0.88
+    force_ramp_s: float = 0.5
 
     @property
     def k_hd_min(self) -> float:

@@ -23,6 +23,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -81,6 +82,7 @@ class LiveStatus:
     force_n : (3,) force sent, N, device frame.
     valid : the window is full.
     loop_rate_hz : measured loop rate over the last interval.
+    device_warnings : recoverable device errors so far (force paused and ramped back).
     jitter_ms : 99th percentile |period - nominal| over the last interval, ms (0 if not realtime).
     """
 
@@ -101,6 +103,7 @@ class LiveStatus:
     valid: bool
     loop_rate_hz: float
     jitter_ms: float
+    device_warnings: int = 0
 
 
 @dataclass(frozen=True)
@@ -153,6 +156,7 @@ class RecordSummary:
     period_errors_s: np.ndarray  # |measured loop period - nominal| per tick, s (realtime only)
     period_mean_ms: float
     overruns: int = 0  # ticks more than one period late (the schedule slipped)
+    device_warnings: int = 0  # recoverable device errors (force paused, ramped back)
     source_counts: dict[str, int] = field(default_factory=dict)
 
     @property
@@ -337,6 +341,12 @@ class Recorder:
         t_start = time.perf_counter()
         overruns = 0
         force = zero
+        take_warnings = getattr(self.source, "take_warnings", None)
+        n_warnings = 0
+
+        def warning_event(w: Any, at: float) -> None:
+            writer.add_event(at, "device_warning", trial, f"{w.name} (0x{w.code:04X}) x{w.count}")
+
         try:
             t_start = time.perf_counter()
             t_prev_tick = t_start
@@ -375,6 +385,13 @@ class Recorder:
                         f"the {dropped} rows after it repeated it and are not stored)"
                     )
                     break
+                if take_warnings is not None:
+                    # Recoverable device errors: the device paused its force and ramps it
+                    # back; the recording goes on and each spell becomes an event.
+                    for w in take_warnings():
+                        n_warnings += 1
+                        # When the device reported it, on the loop's clock (both monotonic).
+                        warning_event(w, max(0.0, t - (time.monotonic() - w.t_host)))
                 fresh = sample.seq != last_seq
                 if fresh:
                     last_seq, t_fresh = sample.seq, t
@@ -503,6 +520,7 @@ class Recorder:
                             jitter_ms=float(np.percentile(np.abs(recent - dt), 99) * 1e3)
                             if opts.realtime and len(recent)
                             else 0.0,
+                            device_warnings=n_warnings,
                         )
                     )
                 if refs and trial >= len(refs):
@@ -512,6 +530,10 @@ class Recorder:
                 reason = reason or self._stop_reason or "stopped"
         finally:
             self.source.stop()  # zero force first, whatever happened
+            if take_warnings is not None:
+                for w in take_warnings():  # the spells still open when the loop ended
+                    n_warnings += 1
+                    warning_event(w, t)
             try:
                 # Held rows are what the operator felt until a stop that was no loss.
                 buf.confirmed = buf.n
@@ -534,6 +556,7 @@ class Recorder:
             period_mean_ms=float(np.mean(periods) * 1e3) if periods else 0.0,
             overruns=overruns,
             source_counts=counts,
+            device_warnings=n_warnings,
         )
 
 

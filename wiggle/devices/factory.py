@@ -46,5 +46,5 @@ def open_source(spec: str, params: Params, seed: int = 0, units: str = "m") -> D
     if kind == "openhaptics":
         from wiggle.devices.openhaptics import OpenHapticsSource
 
-        return OpenHapticsSource(rest or None)
+        return OpenHapticsSource(rest or None, force_ramp_s=params.haptic.force_ramp_s)
     raise SourceSpecError(f"unknown source {spec!r} (expected one of: {', '.join(SOURCE_KINDS)})")

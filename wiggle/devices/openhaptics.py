@@ -458,11 +458,15 @@ class OpenHapticsSource:
         return DeviceSample(position=pos, buttons=snap.buttons, seq=snap.tick)
 
     def take_warnings(self) -> list[DeviceWarning]:
-        """The force errors the servo met since the last call (the recording goes on: the
-        force was zeroed and ramps back in once they clear)."""
+        """The spells of force errors the servo met that are over (no report of the same code
+        for ``COALESCE_S``), oldest first; after ``stop()`` all of them. The recording goes on:
+        the force was zeroed and ramps back in once they clear."""
         self._collect_warnings()
-        out, self._warnings = self._warnings, []
-        return out
+        now = time.monotonic()
+        over = [not self._started or now - w.t_last > COALESCE_S for w in self._warnings]
+        done = [w for w, o in zip(self._warnings, over, strict=True) if o]
+        self._warnings = [w for w, o in zip(self._warnings, over, strict=True) if not o]
+        return done
 
     def send_force(self, force: np.ndarray) -> None:
         """Command the force for the next servo ticks.
