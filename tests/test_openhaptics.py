@@ -83,6 +83,7 @@ class Stub:
             "stub_call_log": (None, [ctypes.c_char_p, i]),
             "stub_init_name": (None, [ctypes.c_char_p, i]),
             "stub_repeat_error": (None, [u, ul]),
+            "stub_set_update_rate": (None, [i]),
             "stub_force_norm_count": (ul, []),
             "stub_force_norms": (i, [ctypes.POINTER(d), i]),
         }
@@ -670,3 +671,21 @@ def test_recorder_keeps_going_through_force_errors_and_stops_on_comm_loss(
     assert warnings[1].startswith("HD_WARM_MOTORS (0x0200) x")
     assert 100 <= int(warnings[1].rsplit("x", 1)[1]) <= 150  # one spell, every tick counted
     np.testing.assert_array_equal(stub.force(), np.zeros(3))
+
+
+def test_ramps_are_in_ticks_of_the_reported_update_rate(stub, make_source, backend):
+    """HD_UPDATE_RATE is queried, not assumed: a device reporting 500 Hz ramps over half as
+    many ticks for the same ramp time."""
+    stub.set_update_rate(500)
+    src = make_source(backend=backend, force_ramp_s=0.2)
+    src.start()
+    assert src.update_rate_hz == 500.0 and src.device_info()["update_rate_hz"] == 500.0
+    f = np.array([0.0, 0.0, 0.6])
+    src.send_force(f)
+    assert wait_until(lambda: np.array_equal(stub.force(), f))
+    before = stub.force_norm_count()
+    src.stop()  # the ramp out: the gain falls 1 / (0.2 s * 500 Hz) per tick
+    ramp = norms(stub)[-(stub.force_norm_count() - before) :]
+    falling = -np.diff(ramp)
+    np.testing.assert_allclose(falling.max(), 0.6 / (0.2 * 500), rtol=1e-9)  # 100 ticks
+    assert abs(np.count_nonzero(falling > 1e-12) - 100) <= 1  # rounding of the last step

@@ -149,6 +149,7 @@ static struct {
     HDerror inject_end, inject_begin, fail_init, fail_scheduler;
     HDerror repeat_code; /* pushed at every hdEndFrame while repeat_ticks > 0 */
     unsigned long repeat_ticks;
+    int update_rate; /* what HD_UPDATE_RATE reports (0: 1000) */
     /* the norm of every force written, a ring (tests of ramps) */
     double force_norms[8192];
     unsigned long n_force_norms;
@@ -419,7 +420,7 @@ EXPORT void hdGetIntegerv(HDenum pname, HDint *params)
         violation("hdGetIntegerv(0x%X, NULL)", pname);
     } else if (need_device("hdGetIntegerv", 0, 0)) {
         if (pname == HD_UPDATE_RATE) {
-            params[0] = 1000; /* the stub's servo runs at 1 kHz */
+            params[0] = S.update_rate ? S.update_rate : 1000; /* the servo runs at 1 kHz */
         } else if (pname == HD_CURRENT_BUTTONS) {
             if (!S.in_frame)
                 violation("hdGetIntegerv(HD_CURRENT_BUTTONS) outside a frame");
@@ -662,6 +663,7 @@ SETTER(stub_fail_init(unsigned code, int internal), S.fail_init = code;
 SETTER(stub_fail_scheduler(unsigned code), S.fail_scheduler = code)
 SETTER(stub_repeat_error(unsigned code, unsigned long ticks), S.repeat_code = code;
        S.repeat_ticks = ticks)
+SETTER(stub_set_update_rate(int hz), S.update_rate = hz)
 SETTER(stub_pause_servo(int paused), S.paused = paused)
 SETTER(stub_last_force(double out[3]), memcpy(out, S.last_force, 3 * sizeof(double)))
 

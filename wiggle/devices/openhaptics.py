@@ -468,6 +468,11 @@ class OpenHapticsSource:
         self._warnings = [w for w, o in zip(self._warnings, over, strict=True) if not o]
         return done
 
+    def servo_timings(self) -> tuple[list[float], list[float]]:
+        """The recent servo ticks' start times (host monotonic clock) and callback durations,
+        s: up to 65536 ticks (about a minute at 1 kHz); kept after ``stop()``."""
+        return self._exchange.timings()
+
     def send_force(self, force: np.ndarray) -> None:
         """Command the force for the next servo ticks.
 
@@ -501,8 +506,7 @@ class OpenHapticsSource:
         if not self._started:
             return
         st = self._state
-        self._exchange.command(0.0, 0.0, 0.0)
-        st.stop = 1
+        st.stop = 1  # the last command stays: the gain, not the force, ramps to zero
         if self._sched is not None:
             _wait_for(lambda: bool(st.ramped_out or st.done), self.force_ramp_s + self.timeout_s)
             # one more tick after the ramp: the zero force has been written
