@@ -12,7 +12,7 @@ from rich.live import Live
 
 from wiggle.csv_import import load_trajectory
 from wiggle.devices.factory import SourceSpecError, open_source
-from wiggle.output import check_output
+from wiggle.output import check_output, output_lock
 from wiggle.params import load_params
 from wiggle.recorder import Recorder, RecordOptions, RecordSummary
 from wiggle.references import check_demonstrable, load_reference_set, shuffled
@@ -114,7 +114,8 @@ def run_record(
             "give --duration SECONDS or --references FILE",
             param_hint="--fast",
         )
-    check_output(output, force)
+    replayed = Path(source[4:]) if source.startswith("csv:") else None
+    check_output(output, force, inputs=(replayed, trajectory, params, references))
     p = load_params(params)
     if source.startswith("openhaptics") and not p.frame_explicit:
         p = p.with_device_frame("touch")
@@ -159,6 +160,16 @@ def run_record(
     k_min, k_max = p.method.k_min_n_per_m, p.method.k_max_n_per_m
     on_frame = live_viewer.offer if live_viewer is not None else None
     try:
+        # Held while the session is written in place: another `record --force` of the same
+        # file is refused instead of truncating the recording in progress.
+        lock = output_lock(output)
+        lock.__enter__()
+    except BaseException:
+        if live_viewer is not None:
+            live_viewer.abort()
+        dev.stop()
+        raise
+    try:
         if live_view and realtime and out.is_terminal:
             with Live(console=out, refresh_per_second=10, transient=False) as live:
                 summary = recorder.run(
@@ -174,6 +185,7 @@ def run_record(
             live_viewer.abort()
         raise
     finally:
+        lock.__exit__(None, None, None)
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     if live_viewer is not None:

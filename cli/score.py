@@ -96,7 +96,7 @@ def score(
     if fields is not None and len(set(fields)) != len(fields):
         raise typer.BadParameter(f"a field is named twice: {by!r}", param_hint="--by")
     if output is not None:
-        check_output(output, force)  # before the work, not after it
+        check_output(output, force, inputs=files)  # before the work, not after it
     report = score_files(files, references, orientation, fields)  # type: ignore[arg-type]
     for w in report.warnings:
         warn(w)

@@ -138,9 +138,7 @@ def compute_profile(
     InputError, OutputExistsError
     """
     input_path, output_path = Path(input_path), Path(output_path)
-    if output_path.exists() and input_path.exists() and output_path.samefile(input_path):
-        raise InputError(output_path, "is the input itself; write the profile to another file")
-    check_output(output_path, force)
+    check_output(output_path, force, inputs=(input_path, getattr(trajectory, "path", None)))
     source, params = open_session_input(input_path, params, units, trajectory)
     try:
         return _compute(

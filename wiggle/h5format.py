@@ -52,18 +52,7 @@ def open_wiggle_file(path: str | Path, fmt: str, max_version: int) -> h5py.File:
         raise InputError(path, "no such file")
     if path.stat().st_size == 0:
         raise InputError(path, "empty file")
-    try:
-        f = h5py.File(path, "r")
-    except (OSError, RuntimeError) as exc:  # h5py raises RuntimeError for some corrupt headers
-        # A session left open by a crash is marked "open for write" and readable only in
-        # SWMR mode. Only that case falls back: SWMR skips the truncation check, so a
-        # truncated file must be refused here, not read with its lost rows as zeros.
-        if "already open for write" not in str(exc):
-            raise InputError(path, f"not a readable HDF5 file ({_reason(exc)})") from None
-        try:
-            f = h5py.File(path, "r", libver="latest", swmr=True)
-        except (OSError, RuntimeError) as exc2:
-            raise InputError(path, f"not a readable HDF5 file ({_reason(exc2)})") from None
+    f = open_hdf5(path)
     try:
         found = attr_str(f, "format")
         if found != fmt:
@@ -105,15 +94,57 @@ def sniff_format(path: str | Path) -> str | None:
             return None
     except (OSError, RuntimeError):
         return None
+    with open_hdf5(path) as f:
+        return attr_str(f, "format")
+
+
+def open_hdf5(path: Path) -> h5py.File:
+    """Open an HDF5 file read-only, one-line errors; never waits on a damaged file.
+
+    A session left open by a crash is marked "open for write" and readable only in SWMR
+    mode, so that case (and only that case) falls back to it. SWMR skips HDF5's truncation
+    check and then retries failed reads for minutes, so the file's size is first checked
+    against the end-of-file address its superblock records.
+
+    Raises
+    ------
+    InputError
+        for a truncated, corrupt or otherwise unreadable file.
+    """
     try:
-        with h5py.File(path, "r", libver="latest", swmr=True) as f:
-            return attr_str(f, "format")
-    except (OSError, RuntimeError):
-        try:
-            with h5py.File(path, "r") as f:
-                return attr_str(f, "format")
-        except (OSError, RuntimeError) as exc:
+        return h5py.File(path, "r")
+    except (OSError, RuntimeError) as exc:  # h5py raises RuntimeError for some corrupt headers
+        if "already open for write" not in str(exc):
             raise InputError(path, f"not a readable HDF5 file ({_reason(exc)})") from None
+    stored_eof = _superblock_eof(path)
+    size = path.stat().st_size
+    if stored_eof is not None and stored_eof > size:
+        raise InputError(
+            path,
+            f"truncated: {size} bytes, its HDF5 header says {stored_eof} (a partial copy?)",
+        )
+    try:
+        return h5py.File(path, "r", libver="latest", swmr=True)
+    except (OSError, RuntimeError) as exc:
+        raise InputError(path, f"not a readable HDF5 file ({_reason(exc)})") from None
+
+
+def _superblock_eof(path: Path) -> int | None:
+    """The end-of-file address of a version 2 or 3 superblock (the SWMR formats), or None.
+
+    Layout (HDF5 file format specification, superblock version 2/3): signature (8 bytes),
+    version (1), size of offsets (1), size of lengths (1), consistency flags (1), base
+    address, superblock extension address, end-of-file address (each "size of offsets").
+    """
+    with path.open("rb") as fh:
+        head = fh.read(64)
+    if len(head) < 12 or head[:8] != b"\x89HDF\r\n\x1a\n" or head[8] not in (2, 3):
+        return None
+    width = head[9]
+    start = 12 + 2 * width
+    if width not in (4, 8) or len(head) < start + width:
+        return None
+    return int.from_bytes(head[start : start + width], "little")
 
 
 def attr_str(obj: h5py.HLObject, name: str, default: str = "") -> str:

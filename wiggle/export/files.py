@@ -33,7 +33,7 @@ from wiggle.export.layouts import LAYOUTS, BagSamples, layout_messages
 from wiggle.export.pipeline import ExportOptions, Prepared, prepare, refusal_hint, start_ns
 from wiggle.export.rosbag import MessageFactory, check_bag_output, write_bag
 from wiggle.export.sidecar import build_sidecar, sidecar_path
-from wiggle.output import atomic_output, check_output
+from wiggle.output import atomic_output, check_output, refuse_inputs
 from wiggle.profile import read_profile
 
 
@@ -82,6 +82,7 @@ def export_profile(
     if not check_only:
         if out is None:
             raise ValueError("an output path is needed unless check_only")
+        refuse_inputs(out, (profile_path,))
         if options.ros is not None:
             check_bag_output(out, force, options.ros)
         else:

@@ -76,7 +76,7 @@ def view_files(
         final = Path(sink)
         if final.suffix != ".rrd":
             raise InputError(final, "a viewer recording must end in .rrd")
-        check_output(final, force)
+        check_output(final, force, inputs=paths)
         tmp = temporary_beside(final)
         rec.save(tmp, default_blueprint=bp)
     try:

@@ -1,0 +1,138 @@
+"""Failures found by attacking the commands: damaged files never hang, outputs never replace
+their own inputs, a recording in progress is never deleted by ``--force``."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import pytest
+from conftest import FIG3_CSV, assert_one_line_error, make_samples
+
+from wiggle.compute import compute_profile
+from wiggle.params import Params
+from wiggle.session import SessionInfo, SessionWriter, read_session
+
+WIGGLE = str(Path(sys.executable).parent / "wiggle")
+
+
+def run(*args, timeout=60, cwd=None):
+    start = time.monotonic()
+    res = subprocess.run(
+        [WIGGLE, *map(str, args)], capture_output=True, text=True, timeout=timeout, cwd=cwd
+    )
+    res.elapsed = time.monotonic() - start  # type: ignore[attr-defined]
+    return res
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    d = tmp_path_factory.mktemp("files")
+    compute_profile(FIG3_CSV, d / "p.h5")
+    w = SessionWriter(d / "s.h5", SessionInfo(rate_hz=100.0), Params())
+    w.append(make_samples(n=400))
+    w.close()
+    # a crash: written in SWMR mode and never closed, marked "open for write"
+    crashed = d / "crashed.h5"
+    code = (
+        "import sys; sys.path.insert(0, %r)\n"
+        "from conftest import make_samples\n"
+        "from wiggle.params import Params\n"
+        "from wiggle.session import SessionInfo, SessionWriter\n"
+        "w = SessionWriter(%r, SessionInfo(rate_hz=100.0), Params())\n"
+        "w.append(make_samples(n=400)); w.flush()\n"
+        "import os; os._exit(0)\n"
+    ) % (str(Path(__file__).parent), str(crashed))
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
+    return d
+
+
+@pytest.mark.parametrize("name", ["s.h5", "p.h5", "crashed.h5"])
+@pytest.mark.parametrize("command", ["inspect", "compute", "score", "view"])
+def test_a_truncated_file_is_one_error_line_at_once(files, tmp_path, name, command):
+    whole = (files / name).read_bytes()
+    cut = tmp_path / name
+    cut.write_bytes(whole[:4096])
+    args = {
+        "inspect": (cut,),
+        "compute": (cut, "-o", tmp_path / "o.h5"),
+        "score": (cut,),
+        "view": (cut, "-o", tmp_path / "o.rrd"),
+    }[command]
+    res = run(command, *args, timeout=30)
+    if command == "view" and "rerun-sdk" in res.stderr:
+        pytest.skip("no viewer extra")
+    assert_one_line_error(res, str(cut))
+    assert res.elapsed < 10  # it used to wait inside HDF5 for minutes
+    assert not (tmp_path / "o.h5").exists() and not (tmp_path / "o.rrd").exists()
+
+
+def test_the_crashed_session_itself_still_opens(files):
+    assert len(read_session(files / "crashed.h5")) == 400
+
+
+@pytest.mark.parametrize("how", ["same", "hardlink", "symlink"])
+def test_an_output_that_is_an_input_is_refused_even_with_force(files, tmp_path, how):
+    src = tmp_path / "p.h5"
+    shutil.copy(files / "p.h5", src)
+    s_src = tmp_path / "s.h5"
+    shutil.copy(files / "s.h5", s_src)
+
+    def other(p: Path, suffix: str = "") -> Path:
+        if how == "same":
+            return p
+        q = p.with_name(f"alias-of-{p.stem}" + (suffix or p.suffix))
+        q.unlink(missing_ok=True)
+        (os.link if how == "hardlink" else os.symlink)(p, q)
+        return q
+
+    before = src.read_bytes()
+    cases = [
+        ("export", src, "-o", other(src), "--format", "matrix", "--force"),
+        ("compute", s_src, "-o", other(s_src), "--force"),
+        ("score", src, "-o", other(src), "--force", "--format", "json"),
+    ]
+    for args in cases:
+        res = run(*args)
+        assert res.returncode in (1, 2), (args, res.stderr)
+        assert "Traceback" not in res.stderr
+        assert src.read_bytes() == before
+    csv = tmp_path / "fig3.csv"
+    shutil.copy(FIG3_CSV, csv)
+    res = run("record", "-o", other(csv, ".csv"), "--source", f"csv:{csv}", "--fast", "--force")
+    assert res.returncode in (1, 2) and "Traceback" not in res.stderr
+    assert csv.read_bytes() == FIG3_CSV.read_bytes()
+
+
+def test_record_force_does_not_delete_a_recording_in_progress(tmp_path):
+    out = tmp_path / "s.h5"
+    first = subprocess.Popen(
+        [WIGGLE, "record", "-o", str(out), "--duration", "30"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 30
+        while not out.exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(1.0)
+        second = run("record", "-o", out, "--duration", "1", "--force")
+        assert_one_line_error(second, str(out), "another wiggle process")
+    finally:
+        first.send_signal(signal.SIGINT)
+        first.communicate(timeout=30)
+    assert first.returncode == 0
+    s = read_session(out)
+    assert s.info.complete and len(s) > 100  # the first recording, whole
+    with h5py.File(out) as f:
+        assert f.attrs["stop_reason"] == "Ctrl-C"
+    assert not (tmp_path / ".s.h5.lock").exists()
+    # once it has ended, --force may replace it
+    assert run("record", "-o", out, "--duration", "0.2", "--force").returncode == 0
