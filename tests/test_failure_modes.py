@@ -40,15 +40,16 @@ def files(tmp_path_factory):
     w.close()
     # a crash: written in SWMR mode and never closed, marked "open for write"
     crashed = d / "crashed.h5"
+    here = str(Path(__file__).parent)
     code = (
-        "import sys; sys.path.insert(0, %r)\n"
+        f"import sys; sys.path.insert(0, {here!r})\n"
         "from conftest import make_samples\n"
         "from wiggle.params import Params\n"
         "from wiggle.session import SessionInfo, SessionWriter\n"
-        "w = SessionWriter(%r, SessionInfo(rate_hz=100.0), Params())\n"
+        f"w = SessionWriter({str(crashed)!r}, SessionInfo(rate_hz=100.0), Params())\n"
         "w.append(make_samples(n=400)); w.flush()\n"
         "import os; os._exit(0)\n"
-    ) % (str(Path(__file__).parent), str(crashed))
+    )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
     return d
 
