@@ -6,6 +6,7 @@ from pathlib import Path
 
 import typer
 
+from wiggle.limits import MAX_REPETITIONS
 from wiggle.output import atomic_output
 from wiggle.references import PROTOCOLS, dump_reference_set
 from wiggle_cli.console import out
@@ -33,7 +34,11 @@ def references(
         ..., "-o", "--output", help="Reference-set TOML to write.", show_default=False
     ),
     repetitions: int = typer.Option(
-        4, "--repetitions", min=1, help="Repetitions of each size x angle (and circle)."
+        4,
+        "--repetitions",
+        min=1,
+        max=MAX_REPETITIONS,
+        help="Repetitions of each size x angle (and circle).",
     ),
     seed: int = typer.Option(0, "--seed", min=0, help="Seed of the within-condition shuffle."),
     force: bool = typer.Option(False, "--force", help="Overwrite an existing output file."),

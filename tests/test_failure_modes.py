@@ -137,3 +137,52 @@ def test_record_force_does_not_delete_a_recording_in_progress(tmp_path):
     assert not (tmp_path / ".s.h5.lock").exists()
     # once it has ended, --force may replace it
     assert run("record", "-o", out, "--duration", "0.2", "--force").returncode == 0
+
+
+@pytest.fixture(scope="module")
+def big_session(tmp_path_factory):
+    from wiggle.session import Session, write_session
+
+    d = tmp_path_factory.mktemp("big")
+    path = d / "big.h5"
+    samples = make_samples(n=600_000)
+    write_session(path, Session(samples, SessionInfo(rate_hz=100.0)), Params())
+    return path
+
+
+@pytest.mark.parametrize(("sig", "status"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_signal_mid_compute_ends_it_cleanly(big_session, tmp_path, sig, status):
+    out = tmp_path / "p.h5"
+    proc = subprocess.Popen(
+        [WIGGLE, "compute", str(big_session), "-o", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and proc.poll() is None:
+        if any(p.name.endswith(".part") for p in tmp_path.iterdir()):
+            break
+        time.sleep(0.002)
+    assert proc.poll() is None, "compute ended before it could be interrupted"
+    t0 = time.monotonic()
+    proc.send_signal(sig)
+    _, stderr = proc.communicate(timeout=30)
+    assert time.monotonic() - t0 < 5
+    assert proc.returncode == status, stderr
+    lines = [ln for ln in stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("interrupted"), stderr
+    assert list(tmp_path.iterdir()) == []  # no .part, no output
+
+
+def test_no_floating_point_warning_reaches_the_terminal(tmp_path):
+    import numpy as np
+    from conftest import write_csv
+
+    # zero motion: every covariance is exactly zero (sqrt of 0, 0/0-free by design), and
+    # a constant marker: the path where numpy would warn if anything divided by zero
+    t = np.arange(300) / 100.0
+    rows = np.column_stack([t, np.full((300, 3), 0.5), np.full((300, 3), 0.5)])
+    write_csv(tmp_path / "still.csv", "t,marker_x,marker_y,marker_z,ee_x,ee_y,ee_z", rows)
+    res = run("compute", tmp_path / "still.csv", "-o", tmp_path / "p.h5")
+    assert res.returncode == 0 and "Warning" not in res.stderr, res.stderr

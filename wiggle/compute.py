@@ -8,6 +8,7 @@ grow with the session's length.
 from __future__ import annotations
 
 import hashlib
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -160,10 +161,24 @@ def _compute(
     chunk_samples: int,
 ) -> ComputeSummary:
     n = len(source)
-    rate = source.info.rate_hz
-    if not rate > 0:
+    stated = source.info.rate_hz
+    # The window is T seconds of the data's own samples: measure the rate; a rate_hz
+    # attribute that disagrees would silently make a window of the wrong length.
+    head = source.read(0, min(n, 10_000), fields=()).t
+    measured = 1.0 / float(np.median(np.diff(head))) if len(head) > 1 else stated
+    warnings_rate = []
+    if stated > 0 and abs(measured - stated) <= 0.01 * stated:
+        rate = stated  # they agree: the stated value, exactly
+    else:
+        rate = measured
+        if stated > 0:
+            warnings_rate.append(
+                f"{input_path}: the samples are {measured:.4g} Hz apart, the rate_hz attribute "
+                f"says {stated:.4g} Hz; the window uses the measured {measured:.4g} Hz"
+            )
+    if not (rate > 0 and math.isfinite(rate)):
         raise InputError(
-            input_path, f"sample rate must be positive, got {rate}", "attribute rate_hz"
+            input_path, f"sample rate must be positive, got {rate}", "dataset /samples/t"
         )
     window = params.method.window_samples(rate)
     if window < 3:
@@ -176,7 +191,7 @@ def _compute(
             input_path,
             f"{n} samples, fewer than one window ({window} samples = {params.method.window_s:g} s at {rate:g} Hz)",
         )
-    warnings = list(source.warnings)
+    warnings = list(source.warnings) + warnings_rate
     chunk = max(1, chunk_samples // window) * window
     m, h = params.method, params.haptic
     info = ProfileInfo(

@@ -26,6 +26,7 @@ import numpy as np
 
 from wiggle.errors import InputError
 from wiggle.haptics import marker_from_device
+from wiggle.limits import MAX_POSITION_M
 from wiggle.params import Params
 from wiggle.rotations import continuous_quaternions, slerp
 from wiggle.session import Events, Samples, Session, SessionInfo, events_from_buttons
@@ -120,6 +121,17 @@ def read_table(
         r = int(np.argmax(bad))
         col = header[int(np.argmax(~np.isfinite(values[r])))]
         raise InputError(path, f"NaN or Inf in column {col!r}", f"line {line_no[r]}")
+    # Positions past a robot's reach, even in millimetres, are corrupt data or a unit mix-up.
+    spatial = [k for k, c in enumerate(header) if c not in ("t", "buttons")]
+    big = (np.abs(values[:, spatial]) > MAX_POSITION_M * 1e3).any(axis=1) if spatial else None
+    if big is not None and big.any():
+        r = int(np.argmax(big))
+        k = spatial[int(np.argmax(np.abs(values[r, spatial]) > MAX_POSITION_M * 1e3))]
+        raise InputError(
+            path,
+            f"{values[r, k]:.3g} in column {header[k]!r} is beyond any reach ({MAX_POSITION_M:g} m)",
+            f"line {line_no[r]}",
+        )
     columns = {name: values[:, k] for k, name in enumerate(header)}
     t = columns["t"]
     steps = np.diff(t) <= 0
@@ -131,6 +143,20 @@ def read_table(
             f"line {line_no[r]}",
         )
     return Table(columns, line_no, header_idx + 1)
+
+
+def _check_reach(path: Path, table: Table, arrays: dict[str, np.ndarray]) -> None:
+    """Refuse positions (m, after unit scaling) beyond :data:`MAX_POSITION_M`, naming the line."""
+    for what, a in arrays.items():
+        big = (np.abs(a) > MAX_POSITION_M).any(axis=1)
+        if big.any():
+            r = int(np.argmax(big))
+            raise InputError(
+                path,
+                f"{what} position {np.abs(a[r]).max():.3g} m is beyond any reach "
+                f"({MAX_POSITION_M:g} m; millimetres read as metres?)",
+                f"line {table.lines[r]}",
+            )
 
 
 def _read_text(path: Path) -> str:
@@ -205,6 +231,7 @@ def load_csv_session(
         marker = np.column_stack([c["marker_x"], c["marker_y"], c["marker_z"]]) * scale
         ee = np.column_stack([c["ee_x"], c["ee_y"], c["ee_z"]]) * scale
         device = (marker - ee) @ rotation / params.device.scale
+    _check_reach(path, table, {"marker": marker, "end-effector": ee, "device": device})
     buttons = None
     if "buttons" in c:
         b = c["buttons"]
@@ -287,6 +314,7 @@ def load_trajectory(path: str | Path, units: str = "m") -> Trajectory:
     table = read_table(path, (TRAJECTORY_COLUMNS, TRAJECTORY_POSE_COLUMNS))
     c = table.columns
     position = np.column_stack([c["x"], c["y"], c["z"]]) * UNIT_SCALE.get(units, 1.0)
+    _check_reach(path, table, {"trajectory": position})
     orientation = None
     if "qw" in c:
         q = np.column_stack([c["qx"], c["qy"], c["qz"], c["qw"]])

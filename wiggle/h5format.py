@@ -10,9 +10,11 @@ format or of a newer version, and open sessions left incomplete by a crash (thos
 from __future__ import annotations
 
 import datetime as _dt
+import functools
 import json
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import h5py
 import numpy as np
@@ -20,12 +22,34 @@ import numpy as np
 from wiggle import __version__
 from wiggle.errors import InputError
 
+T = TypeVar("T")
+
 CONVENTIONS = (
     "SI units (m, s, N, N/m); base frame ROS REP-103 (x forward, y left, z up); "
     "quaternions (x, y, z, w); matrices row-major"
 )
 
 
+def signals_held(fn: Callable[..., T]) -> Callable[..., T]:
+    """Run ``fn`` with SIGINT and SIGTERM held, delivered when it returns.
+
+    h5py converts string attributes in callbacks that HDF5 calls; an exception raised there
+    by a signal handler cannot leave them (h5py prints it and goes on), so an interrupt
+    would be lost. The writers' set-up and close (where the attributes are written) take
+    milliseconds; a signal waits for them.
+    """
+
+    @functools.wraps(fn)
+    def held(*args: Any, **kwargs: Any) -> T:
+        from wiggle.output import held_signals
+
+        with held_signals():
+            return fn(*args, **kwargs)
+
+    return held
+
+
+@signals_held
 def write_root_attrs(f: h5py.File, fmt: str, version: int, params: dict[str, Any]) -> None:
     """Write the root attributes every wiggle file carries."""
     f.attrs["format"] = fmt
@@ -203,12 +227,26 @@ def check_unit_quaternions(
         )
 
 
-def check_finite(values: np.ndarray, path: Path, name: str, offset: int = 0) -> None:
-    """InputError naming the first row with a NaN or Inf."""
-    bad = ~np.isfinite(values.reshape(len(values), -1)).all(axis=1)
+def check_finite(
+    values: np.ndarray, path: Path, name: str, offset: int = 0, limit: float | None = None
+) -> None:
+    """InputError naming the first row with a NaN or Inf (or a magnitude above ``limit``)."""
+    if len(values) == 0:
+        return
+    flat = values.reshape(len(values), -1)
+    bad = ~np.isfinite(flat).all(axis=1)
     if bad.any():
         row = offset + int(np.argmax(bad))
         raise InputError(path, "NaN or Inf value", f"dataset {name}, row {row}")
+    if limit is not None and len(flat):
+        big = (np.abs(flat) > limit).any(axis=1)
+        if big.any():
+            row = offset + int(np.argmax(big))
+            raise InputError(
+                path,
+                f"value {np.abs(flat[row - offset]).max():.3g} beyond the physical limit {limit:g}",
+                f"dataset {name}, row {row}",
+            )
 
 
 def check_increasing(

@@ -117,18 +117,76 @@ def output_lock(path: Path) -> Iterator[None]:
         os.close(fd)
 
 
-def temporary_beside(path: Path) -> Path:
+def temporary_beside(path: Path, created: list[Path] | None = None) -> Path:
     """A new empty file ``.NAME.XXXX.part`` beside ``path``, with the mode an output gets.
 
-    The caller renames it to ``path`` when complete (``os.replace``) or removes it.
+    The caller renames it to ``path`` when complete (``os.replace``) or removes it. With
+    ``created``, the path is appended to it before any signal can interrupt (SIGINT and
+    SIGTERM are held meanwhile), so a cleanup that walks the list never misses the file.
     """
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
-    os.close(fd)
-    # mkstemp makes the file private (0600); an output should get the usual mode (umask).
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)
+    with held_signals():
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+        os.close(fd)
+        # mkstemp makes the file private (0600); an output should get the usual mode (umask).
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        if created is not None:
+            created.append(Path(tmp))
+        _LIVE_TEMPORARIES.add(Path(tmp))
     return Path(tmp)
+
+
+#: Temporaries this process made and has not renamed or removed yet.
+_LIVE_TEMPORARIES: set[Path] = set()
+
+
+def remove_temporaries() -> None:
+    """Remove every temporary output this process left (the last line of defence when an
+    interrupt cut a clean-up short); renamed ones are gone from the list already."""
+    with held_signals():
+        for tmp in list(_LIVE_TEMPORARIES):
+            tmp.unlink(missing_ok=True)
+            _LIVE_TEMPORARIES.discard(tmp)
+
+
+_hold = 0
+_pending: list[int] = []
+
+
+@contextlib.contextmanager
+def held_signals() -> Iterator[None]:
+    """SIGINT, SIGTERM and SIGALRM wait while the block runs and are delivered after it:
+    for clean-ups that must not be cut short, and short writes a handler must not interrupt.
+
+    Two layers: the signals are blocked for this thread, and a handler that asks
+    :func:`defer_signal` is told to wait — a signal the kernel hands to another thread
+    still runs its Python handler in the main thread, blocked or not.
+    """
+    import signal
+
+    global _hold
+    held = {signal.SIGINT, signal.SIGTERM, signal.SIGALRM}
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    _hold += 1
+    try:
+        yield
+    finally:
+        _hold -= 1
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        if _hold == 0 and _pending:
+            signum = _pending[-1]
+            _pending.clear()
+            signal.raise_signal(signum)  # its handler runs now, after the block
+
+
+def defer_signal(signum: int) -> bool:
+    """For a signal handler: True (and the signal is kept for later) inside
+    :func:`held_signals`; False when the handler should act now."""
+    if _hold:
+        _pending.append(signum)
+        return True
+    return False
 
 
 @contextlib.contextmanager
@@ -138,12 +196,18 @@ def atomic_output(path: str | Path, force: bool = False) -> Iterator[Path]:
     On any exception the temporary file is removed and ``path`` is left as it was.
     """
     path = check_output(path, force)
-    tmp_path = temporary_beside(path)
+    created: list[Path] = []
     try:
+        tmp_path = temporary_beside(path, created)
         yield tmp_path
         if path.exists() and not force:  # appeared while we worked
             raise OutputExistsError(path)
-        os.replace(tmp_path, path)
+        with held_signals():
+            os.replace(tmp_path, path)
+            _LIVE_TEMPORARIES.discard(tmp_path)
     except BaseException:
-        tmp_path.unlink(missing_ok=True)
+        with held_signals():  # a second interrupt must not leave the temporary behind
+            for tmp in created:
+                tmp.unlink(missing_ok=True)
+                _LIVE_TEMPORARIES.discard(tmp)
         raise

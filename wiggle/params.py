@@ -35,6 +35,13 @@ from typing import Any
 import numpy as np
 
 from wiggle.errors import InputError
+from wiggle.limits import (
+    MAX_FORCE_N,
+    MAX_POSITION_M,
+    MAX_RATE_HZ,
+    MAX_STIFFNESS_N_PER_M,
+    MAX_WINDOW_SAMPLES,
+)
 from wiggle.presets import resolve
 from wiggle.toml_file import read_toml
 
@@ -200,9 +207,24 @@ def _build(data: dict[str, Any], origin: str, path: Path | None) -> Params:
             )
     m = MethodParams(**{k: float(v) for k, v in method.items()})
     h = HapticParams(**{k: float(v) for k, v in haptic.items()})
+    for section, values in (("method", asdict(m)), ("haptic", asdict(h))):
+        for key, value in values.items():
+            limit = _upper_bound(key)
+            if limit is not None and value > limit[0]:
+                raise InputError(
+                    path,
+                    f"{value:g} exceeds the physical limit {limit[0]:g} {limit[1]}",
+                    f"key {section}.{key}",
+                )
     _ordered(path, "method.sigma_min_m", m.sigma_min_m, "method.sigma_max_m", m.sigma_max_m)
     _ordered(path, "method.k_min_n_per_m", m.k_min_n_per_m, "method.k_max_n_per_m", m.k_max_n_per_m)
     _ordered(path, "haptic.force_min_n", h.force_min_n, "haptic.force_max_n", h.force_max_n)
+    if m.window_samples() > MAX_WINDOW_SAMPLES:
+        raise InputError(
+            path,
+            f"window of {m.window_s} s at {m.rate_hz} Hz holds {m.window_samples()} samples; at most {MAX_WINDOW_SAMPLES}",
+            "key method.window_s",
+        )
     if m.window_samples() < 3:
         raise InputError(
             path,
@@ -235,6 +257,21 @@ def _build(data: dict[str, Any], origin: str, path: Path | None) -> Params:
     return Params(
         m, h, DeviceParams(frame, float(scale)), origin, frame_explicit="frame" in device_raw
     )
+
+
+def _upper_bound(key: str) -> tuple[float, str] | None:
+    """The largest sensible value of a parameter, by the unit its name carries."""
+    if key.endswith("_hz"):
+        return MAX_RATE_HZ, "Hz"
+    if key.endswith("_n_per_m"):
+        return MAX_STIFFNESS_N_PER_M, "N/m"
+    if key.endswith("_m"):
+        return MAX_POSITION_M, "m"
+    if key.endswith("_n"):
+        return MAX_FORCE_N, "N"
+    if key.endswith("_s"):
+        return 3600.0, "s"
+    return None
 
 
 def _section(

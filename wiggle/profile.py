@@ -36,8 +36,10 @@ from wiggle.h5format import (
     check_unit_quaternions,
     dataset,
     open_wiggle_file,
+    signals_held,
     write_root_attrs,
 )
+from wiggle.limits import MAX_POSITION_M
 from wiggle.session import Trial, write_references
 
 FORMAT = "wiggle-profile"
@@ -105,6 +107,7 @@ class ProfileWriter:
     orientation : whether the rows carry ``orientation`` (every ``append`` then must).
     """
 
+    @signals_held
     def __init__(
         self, path: str | Path, info: ProfileInfo, chunk_rows: int = 4096, orientation: bool = False
     ) -> None:
@@ -141,6 +144,7 @@ class ProfileWriter:
             ds[self.n :] = columns[name]
         self.n += m
 
+    @signals_held
     def finish(
         self, trials: list[Trial] | tuple[Trial, ...], references: dict[str, Any] | None
     ) -> None:
@@ -161,6 +165,7 @@ class ProfileWriter:
             write_references(f, references)
         f.close()
 
+    @signals_held
     def abort(self) -> None:
         """Close without finishing (the caller removes the file)."""
         self._f.close()
@@ -185,7 +190,9 @@ def read_profile(path: str | Path) -> Profile:
             elif len(values) != n:
                 raise InputError(path, f"has {len(values)} rows, expected {n}", f"dataset /{name}")
             if name != "valid":
-                check_finite(values, path, f"/{name}")
+                check_finite(
+                    values, path, f"/{name}", limit=MAX_POSITION_M if name == "position" else None
+                )
             data[name] = values
         if "orientation" in f:
             values = dataset(f, "orientation", path, (4,))[()]

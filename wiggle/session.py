@@ -46,8 +46,10 @@ from wiggle.h5format import (
     check_unit_quaternions,
     dataset,
     open_wiggle_file,
+    signals_held,
     write_root_attrs,
 )
+from wiggle.limits import MAX_POSITION_M
 from wiggle.params import Params
 
 FORMAT = "wiggle-session"
@@ -314,7 +316,8 @@ class SessionReader:
                 continue
             values = ds[start:stop]
             if name != "buttons":
-                check_finite(values, self.path, f"/samples/{name}", start)
+                limit = MAX_POSITION_M if name in ("device", "marker", "ee") else None
+                check_finite(values, self.path, f"/samples/{name}", start, limit)
             if name == "ee_orientation":
                 check_unit_quaternions(values, self.path, f"/samples/{name}", start)
             data[name] = values
@@ -343,12 +346,16 @@ def _read_events(f: h5py.File, path: Path) -> Events:
     g = f["events"]
     try:
         n = min(g[k].shape[0] for k in ("t", "kind", "trial"))
-        t = g["t"][:n]
+        t = np.asarray(g["t"][:n], dtype=np.float64)
         kind = tuple(k.decode() for k in g["kind"][:n])
         trial = g["trial"][:n].astype(np.int64)
         ref = tuple(r.decode() for r in g["reference"][:n]) if "reference" in g else ("",) * n
     except KeyError as exc:
         raise InputError(path, f"missing {exc.args[0]}", "group /events") from None
+    except (UnicodeDecodeError, AttributeError, TypeError, ValueError) as exc:
+        raise InputError(path, f"events of an unexpected type ({exc})", "group /events") from None
+    # A NaN press time would become a trial ending at NaN in every profile and score.
+    check_finite(t, path, "/events/t")
     return Events(t, kind, trial, ref)
 
 
@@ -358,6 +365,7 @@ def _read_references(f: h5py.File, path: Path) -> dict[str, Any] | None:
     return attr_json(f["references"], "set", path)
 
 
+@signals_held
 def write_references(f: h5py.File, references: dict[str, Any]) -> None:
     """Store a reference set (plain data, see :mod:`wiggle.references`) under /references."""
     g = f.create_group("references")
@@ -383,6 +391,7 @@ class SessionWriter:
     flushes happen, which is what keeps a file readable after ``kill -9`` (see DESIGN 8).
     """
 
+    @signals_held
     def __init__(
         self,
         path: str | Path,
@@ -466,6 +475,7 @@ class SessionWriter:
         """Make everything appended so far durable and visible to readers."""
         self._f.flush()
 
+    @signals_held
     def close(self, complete: bool = True, stop_reason: str = "") -> None:
         """Close the file; mark it complete (a clean close) unless ``complete`` is False.
 

@@ -82,6 +82,7 @@ from typing import Any
 import numpy as np
 
 from wiggle.devices.base import DeviceLost, DeviceSample, OperatorView, SourceStats
+from wiggle.limits import MAX_POSITION_M
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 5005
@@ -109,7 +110,7 @@ STAT_KEYS = (
     "superseded",  # accepted packets overtaken by a newer one before they were answered
     "dropped_old",  # older or duplicate seq
     "malformed",  # wrong size or wrong magic
-    "non_finite",  # NaN or Inf in t or the position
+    "non_finite",  # NaN or Inf in t or the position, or a position beyond MAX_POSITION_M
     "resync",  # older seqs taken as a restarted bridge
     "send_failed",  # answers the kernel refused (send buffer full)
 )
@@ -478,6 +479,10 @@ class UdpSource:
         if not (math.isfinite(t) and math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
             self._ignore("non_finite")
             return
+        if max(abs(x), abs(y), abs(z)) > MAX_POSITION_M:
+            # finite but beyond any device's reach: a broken bridge, not a measurement
+            self._ignore("non_finite")
+            return
         newest = self._newest
         if newest is None:
             unwrapped = seq
@@ -524,7 +529,7 @@ class UdpSource:
         if n := self._ignored.get("dropped_old", 0):
             parts.append(f"{n} with an old or repeated seq (does the bridge increment seq?)")
         if n := self._ignored.get("non_finite", 0):
-            parts.append(f"{n} with NaN or Inf values")
+            parts.append(f"{n} with NaN, Inf or out-of-reach values")
         if parts:
             msg += " Ignored meanwhile: " + ", ".join(parts) + "."
         return msg

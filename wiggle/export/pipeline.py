@@ -504,7 +504,10 @@ def prepare(profile: Profile, options: ExportOptions) -> Prepared:
                 f"--rate {options.rate_hz:g} Hz is below the (scaled) source rate "
                 f"{scaled_rate:g} Hz: samples between grid points are skipped"
             )
-        s = resample(s, options.rate_hz)
+        try:
+            s = resample(s, options.rate_hz)
+        except ValueError as exc:  # an output too large to make
+            raise InputError(path, str(exc)) from None
         output_rate = options.rate_hz
     else:
         output_rate = source_rate / options.time_scale

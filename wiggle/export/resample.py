@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from wiggle.export.spd import expm_sym, logm_spd
+from wiggle.limits import MAX_EXPORT_SAMPLES
 from wiggle.rotations import continuous_quaternions, slerp
 
 #: A grid point this close to a source sample, in output periods, takes the sample exactly.
@@ -94,7 +95,13 @@ def time_scaled(s: Samples, factor: float) -> Samples:
 def output_grid(t: np.ndarray, rate_hz: float) -> np.ndarray:
     """``t_0 + k / rate_hz`` for every ``k`` with the point not after ``t[-1]`` (s)."""
     span = float(t[-1] - t[0])
-    n = int(np.floor(span * rate_hz + HIT_TOL)) + 1
+    rows = span * rate_hz
+    if not rows < MAX_EXPORT_SAMPLES:  # before allocating: a typo must not fill the memory
+        raise ValueError(
+            f"--rate: {rate_hz:g} Hz over {span:g} s is {rows:.3g} samples, more than the "
+            f"limit of {MAX_EXPORT_SAMPLES:g}"
+        )
+    n = int(np.floor(rows + HIT_TOL)) + 1
     # k / rate rather than k * (1 / rate): exact for grids that share a rational step.
     return t[0] + np.arange(n) / rate_hz
 

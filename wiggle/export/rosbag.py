@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from wiggle.errors import InputError, OutputExistsError
-from wiggle.output import atomic_output
+from wiggle.output import atomic_output, held_signals
 
 SIDECAR_NAME = "wiggle.meta.json"
 BAG_VERSION = 8
@@ -173,7 +173,8 @@ def atomic_directory(path: Path, force: bool) -> Iterator[Path]:
         else:
             os.rename(new, path)
     finally:
-        shutil.rmtree(tmpdir, ignore_errors=True)
+        with held_signals():  # an interrupt must not leave the half-written bag behind
+            shutil.rmtree(tmpdir, ignore_errors=True)
 
 
 def write_bag(

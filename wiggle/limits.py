@@ -1,0 +1,23 @@
+"""Physical bounds on what wiggle reads and what it is asked to make.
+
+A value past these is a unit mistake, a corrupt file or a typo, not a demonstration: it is
+refused with one line naming the limit, before any work or allocation, instead of
+overflowing into NaN, exhausting memory or hanging. SI units.
+"""
+
+from __future__ import annotations
+
+#: |position| of any point, deviation or marker, m: a robot's workspace is metres across.
+MAX_POSITION_M = 1.0e3
+#: Loop or sample rate, Hz (a haptic servo runs at 1 kHz).
+MAX_RATE_HZ = 1.0e5
+#: Samples in one sliding window.
+MAX_WINDOW_SAMPLES = 1_000_000
+#: Stiffness, N/m.
+MAX_STIFFNESS_N_PER_M = 1.0e7
+#: Force, N.
+MAX_FORCE_N = 1.0e3
+#: Rows an export may write (a 1 kHz profile of about 14 hours).
+MAX_EXPORT_SAMPLES = 50_000_000
+#: Repetitions of each reference in a generated study.
+MAX_REPETITIONS = 1000
