@@ -154,7 +154,7 @@ def test_udp_device_that_disappears_stops_with_session_kept(tmp_path):
             "--rate",
             "200",
             "--duration",
-            "1.5",
+            "3",  # the recorder's start-up (imports) takes a good part of a second
         ],
         capture_output=True,
         text=True,
