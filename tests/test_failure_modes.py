@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import h5py
+import numpy as np
 import pytest
 from conftest import FIG3_CSV, assert_one_line_error, make_samples
 
@@ -186,3 +187,122 @@ def test_no_floating_point_warning_reaches_the_terminal(tmp_path):
     write_csv(tmp_path / "still.csv", "t,marker_x,marker_y,marker_z,ee_x,ee_y,ee_z", rows)
     res = run("compute", tmp_path / "still.csv", "-o", tmp_path / "p.h5")
     assert res.returncode == 0 and "Warning" not in res.stderr, res.stderr
+
+
+@pytest.mark.parametrize(
+    ("attr", "value", "needle"),
+    [
+        ("format_version", "one", "attribute format_version"),
+        ("params", "[1, 2]", "attribute params"),
+        ("participant", b"\xff\xfe", "attribute participant"),
+        ("rate_hz", "fast", "attribute rate_hz"),
+    ],
+)
+def test_attributes_of_an_unexpected_type_are_one_line(files, tmp_path, attr, value, needle):
+    bad = tmp_path / "bad.h5"
+    shutil.copy(files / "s.h5", bad)
+    with h5py.File(bad, "r+") as f:
+        f.attrs[attr] = np.bytes_(value) if isinstance(value, bytes) else value
+    for command in (("inspect", bad), ("compute", bad, "-o", tmp_path / "o.h5")):
+        res = run(*command)
+        assert_one_line_error(res, str(bad), needle)
+    assert not (tmp_path / "o.h5").exists()
+
+
+def test_nan_event_time_is_refused(files, tmp_path):
+    bad = tmp_path / "nan.h5"
+    shutil.copy(files / "s.h5", bad)
+    with h5py.File(bad, "r+") as f:
+        g = f.require_group("events")
+        for name, dtype in (("t", "f8"), ("kind", "S16"), ("trial", "i8"), ("reference", "S64")):
+            if name in g:
+                del g[name]
+            g.create_dataset(
+                name,
+                data=np.array(
+                    [np.nan]
+                    if name == "t"
+                    else [b"trial_end"]
+                    if name == "kind"
+                    else [0]
+                    if name == "trial"
+                    else [b"r"],
+                    dtype=dtype,
+                ),
+            )
+    assert_one_line_error(run("compute", bad, "-o", tmp_path / "o.h5"), "/events/t", "NaN")
+
+
+@pytest.mark.parametrize(
+    ("option", "needle"),
+    [
+        (("--rate", "1e-9"), "physical range"),
+        (("--rate", "1e300"), "physical range"),
+        (("--time-scale", "1e-320"), "physical range"),
+        (("--time-scale", "1e300"), "physical range"),
+        (("--mass", "1e-320"), "physical range"),
+    ],
+)
+def test_export_options_at_the_edge_are_usage_errors(files, tmp_path, option, needle):
+    res = run("export", files / "p.h5", "-o", tmp_path / "k.csv", "--format", "matrix", *option)
+    assert res.returncode == 2 and "Traceback" not in res.stderr, res.stderr
+    assert needle in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    assert not any(tmp_path.iterdir())
+
+
+def test_export_that_would_not_fit_and_huge_inertia(files, tmp_path):
+    res = run(
+        "export", files / "p.h5", "-o", tmp_path / "k.csv", "--format", "matrix", "--rate", "0.01"
+    )
+    assert_one_line_error(res, "at least 2")
+    inertia = tmp_path / "m.csv"
+    inertia.write_text("1e308,0,0\n0,1e308,0\n0,0,1e308\n")
+    res = run(
+        "export",
+        files / "p.h5",
+        "-o",
+        tmp_path / "k.csv",
+        "--format",
+        "matrix",
+        "--inertia",
+        inertia,
+    )
+    assert_one_line_error(res, str(inertia), "physical range")
+    assert not (tmp_path / "k.csv").exists()
+
+
+@pytest.mark.parametrize(
+    ("text", "needle"),
+    [
+        ("[method]\nrate_hz = " + "9" * 5000 + "\n", "integer"),
+        ("[method]\nrate_hz = 1e9\n", "key method.rate_hz"),
+        ("[haptic]\nforce_max_n = 1e308\n", "key haptic.force_max_n"),
+        ("[method]\nwindow_s = 100000.0\n", "key method.window_s"),
+    ],
+)
+def test_unbounded_parameters_are_refused(tmp_path, text, needle):
+    toml = tmp_path / "p.toml"
+    toml.write_text(text)
+    assert_one_line_error(run("inspect", toml), str(toml), needle)
+    res = run("compute", FIG3_CSV, "-o", tmp_path / "o.h5", "--params", toml)
+    assert_one_line_error(res, needle)
+
+
+def test_huge_positions_are_refused_with_their_line(tmp_path):
+    from conftest import write_csv
+
+    t = np.arange(300) / 100.0
+    rows = np.column_stack([t, np.full((300, 3), 0.5), np.full((300, 3), 0.5)])
+    rows[150, 1] = 1e6  # an outlier of a million metres
+    write_csv(tmp_path / "o.csv", "t,marker_x,marker_y,marker_z,ee_x,ee_y,ee_z", rows)
+    res = run("compute", tmp_path / "o.csv", "-o", tmp_path / "p.h5")
+    assert_one_line_error(res, "beyond any reach", "line")
+    write_csv(tmp_path / "traj.csv", "t,x,y,z", np.array([[0, 0, 0, 0], [1, 1e308, 0, 0]]))
+    res = run("compute", FIG3_CSV, "-o", tmp_path / "p.h5", "--trajectory", tmp_path / "traj.csv")
+    assert_one_line_error(res, "traj.csv", "beyond any reach")
+    assert not (tmp_path / "p.h5").exists()
+
+
+def test_references_repetitions_are_bounded(tmp_path):
+    res = run("references", "icar2021", "-o", tmp_path / "r.toml", "--repetitions", "100000000")
+    assert res.returncode == 2 and not (tmp_path / "r.toml").exists()

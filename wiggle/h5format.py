@@ -12,6 +12,7 @@ from __future__ import annotations
 import datetime as _dt
 import functools
 import json
+import math
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
@@ -83,8 +84,8 @@ def open_wiggle_file(path: str | Path, fmt: str, max_version: int) -> h5py.File:
             raise InputError(
                 path, f"is a {found or 'non-wiggle'} file, expected {fmt}", "attribute format"
             )
-        version = f.attrs.get("format_version")
-        if version is None or int(version) > max_version:
+        version = attr_int(f, "format_version", path)
+        if version is None or version > max_version:
             raise InputError(
                 path,
                 f"format version {version} is newer than this software reads ({max_version}); upgrade wiggle",
@@ -171,18 +172,87 @@ def _superblock_eof(path: Path) -> int | None:
     return int.from_bytes(head[start : start + width], "little")
 
 
-def attr_str(obj: h5py.HLObject, name: str, default: str = "") -> str:
-    """A string attribute, decoded."""
-    value = obj.attrs.get(name, default)
-    return value.decode() if isinstance(value, bytes) else str(value)
+def attr_str(obj: h5py.HLObject, name: str, default: str = "", path: Path | None = None) -> str:
+    """A string attribute, decoded (UTF-8).
+
+    Raises
+    ------
+    InputError
+        for bytes that are not UTF-8, or an attribute h5py cannot read.
+    """
+    try:
+        value = obj.attrs.get(name, default)
+    except (OSError, TypeError, ValueError, UnicodeDecodeError) as exc:
+        raise InputError(
+            path or obj.file.filename, f"unreadable ({exc})", f"attribute {name}"
+        ) from None
+    if isinstance(value, bytes):
+        try:
+            return value.decode()
+        except UnicodeDecodeError:
+            raise InputError(
+                path or obj.file.filename, "is not UTF-8 text", f"attribute {name}"
+            ) from None
+    return str(value)
+
+
+def attr_int(obj: h5py.HLObject, name: str, path: Path) -> int | None:
+    """An integer attribute (None when absent).
+
+    Raises
+    ------
+    InputError
+        for a value that is not a whole number.
+    """
+    value = obj.attrs.get(name)
+    if value is None:
+        return None
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        number = math.nan
+    if not (math.isfinite(number) and number == int(number)):
+        raise InputError(path, f"must be a whole number, got {value!r}", f"attribute {name}")
+    return int(number)
+
+
+def attr_float(obj: h5py.HLObject, name: str, path: Path, default: float = 0.0) -> float:
+    """A finite number attribute (``default`` when absent).
+
+    Raises
+    ------
+    InputError
+        for a value that is not a finite number.
+    """
+    value = obj.attrs.get(name)
+    if value is None:
+        return default
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        number = math.nan
+    if not math.isfinite(number):
+        raise InputError(path, f"must be a finite number, got {value!r}", f"attribute {name}")
+    return number
 
 
 def attr_json(obj: h5py.HLObject, name: str, path: Path) -> Any:
-    """A JSON attribute, parsed."""
+    """A JSON attribute, parsed; a JSON object where one is expected (the default ``{}``).
+
+    Raises
+    ------
+    InputError
+        for text that is not JSON, or JSON that is not an object.
+    """
     try:
-        return json.loads(attr_str(obj, name, "{}"))
+        data = json.loads(attr_str(obj, name, "{}", path))
     except json.JSONDecodeError:
         raise InputError(path, "is not valid JSON", f"attribute {name}") from None
+    if not isinstance(data, dict):
+        raise InputError(
+            path, f"must be a JSON object, got {type(data).__name__}", f"attribute {name}"
+        )
+    return data
 
 
 def dataset(

@@ -30,6 +30,8 @@ import numpy as np
 
 from wiggle.errors import InputError
 from wiggle.h5format import (
+    attr_float,
+    attr_int,
     attr_json,
     attr_str,
     check_finite,
@@ -206,10 +208,10 @@ def read_profile(path: str | Path) -> Profile:
         info = ProfileInfo(
             source_file=attr_str(f, "source_file"),
             source_sha256=attr_str(f, "source_sha256"),
-            rate_hz=float(f.attrs.get("rate_hz", 0.0)),
-            window_samples=int(f.attrs.get("window_samples", 0)),
+            rate_hz=attr_float(f, "rate_hz", path),
+            window_samples=attr_int(f, "window_samples", path) or 0,
             params=attr_json(f, "params", path),
-            format_version=int(f.attrs["format_version"]),
+            format_version=attr_int(f, "format_version", path) or 0,
             created=attr_str(f, "created"),
             software_version=attr_str(f, "software_version"),
         )

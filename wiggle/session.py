@@ -39,6 +39,8 @@ import numpy as np
 
 from wiggle.errors import InputError
 from wiggle.h5format import (
+    attr_float,
+    attr_int,
     attr_json,
     attr_str,
     check_finite,
@@ -275,13 +277,13 @@ class SessionReader:
             )
         self.info = SessionInfo(
             source=attr_str(f, "source", "unknown"),
-            rate_hz=float(f.attrs.get("rate_hz", 0.0)),
+            rate_hz=attr_float(f, "rate_hz", path),
             participant=attr_str(f, "participant"),
-            seed=int(f.attrs.get("seed", -1)),
+            seed=_seed(attr_int(f, "seed", path)),
             device_info=attr_json(f, "device_info", path),
             complete=complete,
             params=attr_json(f, "params", path),
-            format_version=int(f.attrs["format_version"]),
+            format_version=attr_int(f, "format_version", path) or 0,
             created=attr_str(f, "created"),
             software_version=attr_str(f, "software_version"),
         )
@@ -332,6 +334,10 @@ class SessionReader:
         return Session(
             self.read(0, self._n), self.info, self.events, self.references, self.path, self.warnings
         )
+
+
+def _seed(value: int | None) -> int:
+    return -1 if value is None else value
 
 
 def read_session(path: str | Path) -> Session:

@@ -32,3 +32,5 @@ def read_toml(path: str | Path, what: str) -> dict[str, Any]:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise InputError(path, f"not valid TOML: {exc}") from None
+    except ValueError as exc:  # e.g. an integer of thousands of digits
+        raise InputError(path, f"not usable TOML: {' '.join(str(exc).split())[:200]}") from None

@@ -46,14 +46,29 @@ def load_inertia(path: str | Path) -> np.ndarray:
         m = _from_csv(path, text)
     if not np.all(np.isfinite(m)):
         raise InputError(path, "inertia has non-finite entries")
+    if np.abs(m).max() > 1e4:  # before any arithmetic: such numbers overflow it
+        raise InputError(
+            path,
+            f"inertia entry {np.abs(m).max():.3g} kg is outside the physical range (<= 10000 kg)",
+        )
     norm = float(np.linalg.norm(m))
     if norm == 0 or float(np.linalg.norm(m - m.T)) > SYMMETRY_RTOL * norm:
         raise InputError(path, "inertia must be symmetric")
     m = 0.5 * (m + m.T)
+    if np.abs(m).max() > 1e4:  # before the eigen-solver, which overflows on such numbers
+        raise InputError(
+            path,
+            f"inertia entry {np.abs(m).max():.3g} kg is outside the physical range (<= 10000 kg)",
+        )
     lam = np.linalg.eigvalsh(m)
     if lam[0] <= 0:
         raise InputError(
             path, f"inertia must be positive definite (smallest eigenvalue {lam[0]:.6g} kg)"
+        )
+    if lam[0] < 1e-3 or lam[-1] > 1e4:
+        raise InputError(
+            path,
+            f"inertia eigenvalues {lam[0]:.3g}-{lam[-1]:.3g} kg are outside the physical range [0.001, 10000] kg",
         )
     return m
 

@@ -54,6 +54,7 @@ from wiggle.export.resample import Samples, resample, time_scaled
 from wiggle.export.spd import symmetrise
 from wiggle.export.stability import StabilityResult
 from wiggle.export.targets import TARGETS, Target, get_target
+from wiggle.limits import MAX_RATE_HZ
 from wiggle.params import Params
 from wiggle.profile import Profile
 
@@ -167,15 +168,20 @@ class ExportOptions:
             raise ValueError(f"--format: expected one of {', '.join(FORMATS)}, got {self.format!r}")
         if self.target not in TARGETS:
             raise ValueError(f"--target: expected one of {', '.join(TARGETS)}, got {self.target!r}")
-        for name, value in (
-            ("--rate", self.rate_hz),
-            ("--time-scale", self.time_scale),
-            ("--damping-ratio", self.damping.damping_ratio),
-            ("--mass", self.damping.mass_kg),
-            ("--rotational-stiffness", self.rotational_stiffness),
+        for name, value, lo, hi in (
+            # Physical ranges: past them the numbers stop meaning a robot (and overflow).
+            ("--rate", self.rate_hz, 1e-3, MAX_RATE_HZ),
+            ("--time-scale", self.time_scale, 1e-3, 1e3),
+            ("--damping-ratio", self.damping.damping_ratio, 1e-3, 10.0),
+            ("--mass", self.damping.mass_kg, 1e-3, 1e4),
+            ("--rotational-stiffness", self.rotational_stiffness, 1e-6, 1e5),
         ):
             if value is not None and not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name}: must be a positive number, got {value:g}")
+            if value is not None and not lo <= value <= hi:
+                raise ValueError(
+                    f"{name}: {value:g} is outside the physical range [{lo:g}, {hi:g}]"
+                )
         if not self.frame_id.strip():
             raise ValueError("--frame-id: must not be empty")
         if self.orientation is not None:
@@ -508,6 +514,12 @@ def prepare(profile: Profile, options: ExportOptions) -> Prepared:
             s = resample(s, options.rate_hz)
         except ValueError as exc:  # an output too large to make
             raise InputError(path, str(exc)) from None
+        if len(s) < 2:
+            raise InputError(
+                path,
+                f"--rate {options.rate_hz:g} Hz puts {len(s)} sample on the profile's "
+                f"{s.t[-1] - s.t[0]:g} s; at least 2 are needed to export",
+            )
         output_rate = options.rate_hz
     else:
         output_rate = source_rate / options.time_scale
