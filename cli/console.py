@@ -67,9 +67,23 @@ def report_exception(exc: BaseException) -> int:
     if isinstance(exc, WiggleError):
         err.print(f"error: {exc}", markup=False)
         return 1
+    if isinstance(exc, OSError | RuntimeError) and _disk_full(exc):
+        err.print(
+            "error: the disk is full or a file-size limit was reached while writing "
+            f"({_one_line(exc)})",
+            markup=False,
+        )
+        return 1
     if isinstance(exc, OSError):
+        if _disk_full(exc):
+            err.print(
+                "error: the disk is full or a file-size limit was reached while writing "
+                f"({_one_line(exc)}); nothing was written under the output's name",
+                markup=False,
+            )
+            return 1
         where = exc.filename or ""
-        err.print(f"error: {where}{': ' if where else ''}{exc.strerror or exc}", markup=False)
+        err.print(f"error: {where}{': ' if where else ''}{_one_line(exc)}", markup=False)
         return 1
     if isinstance(exc, MemoryError):
         err.print(
@@ -91,6 +105,20 @@ def _click_exception() -> type[Exception]:
 
 
 _CLICK_EXCEPTION = _click_exception()
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(getattr(exc, "strerror", None) or exc).split())
+
+
+def _disk_full(exc: BaseException) -> bool:
+    """ENOSPC or EFBIG, as the OS says it or as HDF5 words it inside its message."""
+    import errno
+
+    if getattr(exc, "errno", None) in (errno.ENOSPC, errno.EFBIG):
+        return True
+    text = str(exc)
+    return f"errno = {errno.ENOSPC}," in text or f"errno = {errno.EFBIG}," in text
 
 
 def run_main(app: object) -> None:
@@ -120,5 +148,15 @@ def run_main(app: object) -> None:
     except BaseException as exc:
         if State.debug:
             raise
-        sys.exit(report_exception(exc))
+        status = report_exception(exc)
+        if isinstance(exc, OSError | RuntimeError) and _disk_full(exc):
+            # HDF5 keeps the failed file's buffers and crashes flushing them at exit: the
+            # outputs are already removed, so leave without its shutdown.
+            from wiggle.output import remove_temporaries
+
+            remove_temporaries()
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(status)
+        sys.exit(status)
     sys.exit(status if isinstance(status, int) else 0)

@@ -65,6 +65,8 @@ def main() -> None:
     """Install the handlers, then import and run the app."""
     signal.signal(signal.SIGINT, _stop)
     signal.signal(signal.SIGTERM, _stop)
+    # A file-size limit (RLIMIT_FSIZE) must fail the write (EFBIG), not kill the process.
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
     signal.signal(signal.SIGALRM, lambda _s, frame: _stop(_rearm, frame))
     sys.unraisablehook = _unraisable(sys.unraisablehook)  # type: ignore[assignment]
     import numpy as np

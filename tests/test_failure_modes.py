@@ -306,3 +306,21 @@ def test_huge_positions_are_refused_with_their_line(tmp_path):
 def test_references_repetitions_are_bounded(tmp_path):
     res = run("references", "icar2021", "-o", tmp_path / "r.toml", "--repetitions", "100000000")
     assert res.returncode == 2 and not (tmp_path / "r.toml").exists()
+
+
+def test_a_full_disk_is_one_error_line_and_leaves_nothing(big_session, tmp_path):
+    """ENOSPC/EFBIG without root: a file-size limit (RLIMIT_FSIZE) in the child."""
+    import resource
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (300_000, 300_000))
+
+    res = subprocess.run(
+        [WIGGLE, "compute", str(big_session), "-o", str(tmp_path / "p.h5")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        preexec_fn=limit,
+    )
+    assert_one_line_error(res, "disk is full or a file-size limit")  # exit 1, not a crash
+    assert list(tmp_path.iterdir()) == []
