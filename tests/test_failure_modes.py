@@ -324,3 +324,27 @@ def test_a_full_disk_is_one_error_line_and_leaves_nothing(big_session, tmp_path)
     )
     assert_one_line_error(res, "disk is full or a file-size limit")  # exit 1, not a crash
     assert list(tmp_path.iterdir()) == []
+
+
+def test_profiles_without_trial_ends_or_rows(files, tmp_path):
+    from test_export_support import write_profile
+
+    bad = tmp_path / "no_t_end.h5"
+    shutil.copy(files / "p.h5", bad)
+    with h5py.File(bad, "r+") as f:
+        g = f.require_group("trials")
+        for name, data in (("trial", [0]), ("t_start", [0.0]), ("reference", [b"r"])):
+            if name not in g:
+                g.create_dataset(name, data=np.array(data))
+        if "t_end" in g:
+            del g["t_end"]
+    for command in (
+        ("inspect", bad),
+        ("score", bad),
+        ("export", bad, "--check-only", "--format", "matrix"),
+    ):
+        assert_one_line_error(run(*command), str(bad), "/trials/t_end")
+    empty = write_profile(tmp_path / "empty.h5", np.zeros(0), np.zeros((0, 3, 3)))
+    res = run("export", empty, "-o", tmp_path / "e.csv", "--format", "matrix")
+    assert_one_line_error(res, "0 samples")
+    assert not (tmp_path / "e.csv").exists()

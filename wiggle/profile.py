@@ -218,6 +218,18 @@ def read_profile(path: str | Path) -> Profile:
         trials: tuple[Trial, ...] = ()
         if "trials" in f:
             g = f["trials"]
+            for name in ("trial", "t_start", "t_end", "reference"):
+                if name not in g:
+                    raise InputError(path, "missing", f"dataset /trials/{name}")
+            lengths = {
+                name: g[name].shape[0] for name in ("trial", "t_start", "t_end", "reference")
+            }
+            if len(set(lengths.values())) > 1:
+                raise InputError(
+                    path, f"trial datasets of unequal lengths {lengths}", "group /trials"
+                )
+            for name in ("t_start", "t_end"):
+                check_finite(np.asarray(g[name][()], dtype=float), path, f"/trials/{name}")
             trials = tuple(
                 Trial(int(k), float(a), float(b), r.decode())
                 for k, a, b, r in zip(

@@ -462,6 +462,8 @@ def prepare(profile: Profile, options: ExportOptions) -> Prepared:
     target = get_target(options.target)
     model = options.damping
     n = len(profile)
+    if n < 2:
+        raise InputError(path, f"{n} samples; at least 2 are needed to export", "dataset /t")
     warnings: list[str] = []
     if options.orientation is not None:
         orientation = np.tile(np.asarray(options.orientation), (n, 1))
