@@ -39,7 +39,12 @@ sys.path.insert(0, str(ROOT))
 from rich.console import Console  # noqa: E402
 
 from wiggle.devices import openhaptics as oh  # noqa: E402
-from wiggle.devices.hd_servo import ServoExchange, ServoState, load_compiled  # noqa: E402
+from wiggle.devices.hd_servo import (  # noqa: E402
+    ServoExchange,
+    ServoState,
+    bind_library,
+    load_compiled,
+)
 from wiggle.devices.sim import SimulatedOperator  # noqa: E402
 from wiggle.params import Params  # noqa: E402
 from wiggle.recorder import Recorder, RecordOptions  # noqa: E402
@@ -95,16 +100,7 @@ def bare(libhd: Path, seconds: float, tmp: Path) -> dict[str, float]:
     h = lib.hdInitDevice(None)
     lib.hdEnable(oh.HD_FORCE_OUTPUT)
     st = ServoState()
-    for field, fn in (
-        ("begin_frame", lib.hdBeginFrame),
-        ("end_frame", lib.hdEndFrame),
-        ("get_doublev", lib.hdGetDoublev),
-        ("get_integerv", lib.hdGetIntegerv),
-        ("set_doublev", lib.hdSetDoublev),
-        ("get_error", lib.hdGetError),
-    ):
-        setattr(st, field, ctypes.cast(fn, ctypes.c_void_p).value)
-    st.handle = h
+    bind_library(st, lib, h)
     cb = oh.HDSchedulerCallback(ctypes.cast(servo.wg_bare_callback, ctypes.c_void_p).value)
     sched = lib.hdScheduleAsynchronous(cb, ctypes.addressof(st), oh.HD_MAX_SCHEDULER_PRIORITY)
     lib.hdStartScheduler()

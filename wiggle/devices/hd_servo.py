@@ -99,6 +99,20 @@ class Sample(NamedTuple):
     t_host: float
 
 
+def bind_library(state: ServoState, lib: ctypes.CDLL, handle: int) -> None:
+    """Give the C callback libHD's functions (by address) and the device handle."""
+    for field, fn in (
+        ("begin_frame", lib.hdBeginFrame),
+        ("end_frame", lib.hdEndFrame),
+        ("get_doublev", lib.hdGetDoublev),
+        ("get_integerv", lib.hdGetIntegerv),
+        ("set_doublev", lib.hdSetDoublev),
+        ("get_error", lib.hdGetError),
+    ):
+        setattr(state, field, ctypes.cast(fn, ctypes.c_void_p).value)
+    state.handle = handle
+
+
 def is_force_error(code: int) -> bool:
     """Whether an HD error is a force error (hduError.cpp, ``hduIsForceError``)."""
     return HD_WARM_MOTORS <= code <= HD_FORCE_ERROR

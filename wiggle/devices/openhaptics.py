@@ -93,7 +93,13 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from wiggle.devices.base import DeviceLost, DeviceSample, DeviceWarning, OperatorView, SourceStats
-from wiggle.devices.hd_servo import ServoExchange, ServoState, load_compiled, python_callback
+from wiggle.devices.hd_servo import (
+    ServoExchange,
+    ServoState,
+    bind_library,
+    load_compiled,
+    python_callback,
+)
 
 # ---- HD API values (sources: module docstring) ----------------------------------------------
 
@@ -601,16 +607,7 @@ class OpenHapticsSource:
         self._info["update_rate_hz"] = self.update_rate_hz
 
         st = self._state
-        for field, fn in (
-            ("begin_frame", lib.hdBeginFrame),
-            ("end_frame", lib.hdEndFrame),
-            ("get_doublev", lib.hdGetDoublev),
-            ("get_integerv", lib.hdGetIntegerv),
-            ("set_doublev", lib.hdSetDoublev),
-            ("get_error", lib.hdGetError),
-        ):
-            setattr(st, field, ctypes.cast(fn, ctypes.c_void_p).value)
-        st.handle = self._handle
+        bind_library(st, lib, self._handle)
         st.force_limit = cont_force
         f = self.update_rate_hz
         st.ramp_step = 1.0 if self.force_ramp_s <= 0 else 1.0 / (self.force_ramp_s * f)
