@@ -116,6 +116,43 @@ def run_record(
         )
     replayed = Path(source[4:]) if source.startswith("csv:") else None
     check_output(output, force, inputs=(replayed, trajectory, params, references))
+    # Held while the session is written in place: another `record --force` of the same
+    # file is refused instead of truncating the recording in progress.
+    with output_lock(output):
+        return _record(
+            output,
+            source,
+            params,
+            references,
+            seed,
+            trajectory,
+            participant,
+            duration,
+            feedback,
+            realtime,
+            units,
+            force,
+            live_view,
+            viewer,
+        )
+
+
+def _record(
+    output: Path,
+    source: str,
+    params: Path | None,
+    references: Path | None,
+    seed: int | None,
+    trajectory: Path | None,
+    participant: str,
+    duration: float | None,
+    feedback: bool,
+    realtime: bool | None,
+    units: str,
+    force: bool,
+    live_view: bool,
+    viewer: str | None,
+) -> RecordSummary:
     p = load_params(params)
     if source.startswith("openhaptics") and not p.frame_explicit:
         p = p.with_device_frame("touch")
@@ -160,16 +197,6 @@ def run_record(
     k_min, k_max = p.method.k_min_n_per_m, p.method.k_max_n_per_m
     on_frame = live_viewer.offer if live_viewer is not None else None
     try:
-        # Held while the session is written in place: another `record --force` of the same
-        # file is refused instead of truncating the recording in progress.
-        lock = output_lock(output)
-        lock.__enter__()
-    except BaseException:
-        if live_viewer is not None:
-            live_viewer.abort()
-        dev.stop()
-        raise
-    try:
         if live_view and realtime and out.is_terminal:
             with Live(console=out, refresh_per_second=10, transient=False) as live:
                 summary = recorder.run(
@@ -185,7 +212,6 @@ def run_record(
             live_viewer.abort()
         raise
     finally:
-        lock.__exit__(None, None, None)
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     if live_viewer is not None:
