@@ -6,30 +6,24 @@ works on machines without OpenHaptics.
 
 How it runs
 -----------
-``start()`` initialises the device, enables force output and schedules one asynchronous
-callback at the highest priority on the HD servo scheduler (1 kHz, its own thread). Each
-servo tick the callback, and only it, talks to the device::
+``start()`` initialises the device, enables force output, reads ``HD_UPDATE_RATE`` and
+schedules one asynchronous callback at the highest priority on the HD servo scheduler (its
+own thread). Each servo tick the callback, and only it, talks to the device::
 
     hdBeginFrame
-    read HD_CURRENT_POSITION (mm) and HD_CURRENT_BUTTONS   -> snapshot (atomic swap)
-    hdSetDoublev(HD_CURRENT_FORCE, latest commanded force) (clamped to the continuous force)
+    read HD_CURRENT_POSITION (mm) and HD_CURRENT_BUTTONS   -> the newest sample (seqlock)
+    hdSetDoublev(HD_CURRENT_FORCE, gain x the commanded force, clamped to the continuous force)
     hdEndFrame
-    hdGetError: on an error the force goes to zero and the callback ends
+    hdGetError: force errors pause the force (ramped back in); any other error ends it
 
-An error found before the force is written zeroes that frame's force and ends the callback
-(HD_CALLBACK_DONE) at once. One found after ``hdEndFrame`` comes after that tick's force was
-sent, so the callback runs one more frame, on the next tick, that writes zero force and
-then ends: a second frame in the same tick would break HD_ONE_FRAME_LIMIT.
-
-The recorder's loop (100 Hz) only swaps Python references: ``read()`` takes the newest
-snapshot, ``send_force()`` replaces the force tuple. A reference assignment is atomic under
-the GIL, so no lock is shared with the servo thread (a lock held by the loop would delay a
-servo tick).
-
-The servo callback is Python, so each tick needs the GIL. A thread waiting for the GIL gets
-it within ``sys.getswitchinterval()`` (5 ms by default), which would let servo ticks slip by
-several periods while the loop computes; so ``start()`` lowers the switch interval to
-0.5 ms (``gil_switch_interval``) and ``stop()`` restores it.
+The callback is C (``hd_servo.c``, built at install time), so no tick waits for the Python
+interpreter; where it was not built, the same rules run in Python
+(:mod:`wiggle.devices.hd_servo`), and ``start()`` then lowers the GIL switch interval to
+0.5 ms (``gil_switch_interval``) so the servo thread gets the interpreter within a tick.
+The recorder's loop (100 Hz) exchanges the newest sample and the force command with it
+lock-free (a lock held by the loop would delay a servo tick). The rules, the ramps and the
+shutdown order (``hdStopScheduler``, ``hdUnschedule``, ``hdDisableDevice``, the SDK
+examples' order) are documented in :mod:`wiggle.devices.hd_servo` and ``hd_servo.c``.
 
 Units: millimetres only at the OpenHaptics boundary (positions, workspace); everything this
 module returns is in metres and newtons, in the OpenHaptics device frame (x right, y up,
