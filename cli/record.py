@@ -119,106 +119,76 @@ def run_record(
     # Held while the session is written in place: another `record --force` of the same
     # file is refused instead of truncating the recording in progress.
     with output_lock(output):
-        return _record(
-            output,
-            source,
-            params,
-            references,
-            seed,
-            trajectory,
-            participant,
-            duration,
-            feedback,
-            realtime,
-            units,
-            force,
-            live_view,
-            viewer,
-        )
-
-
-def _record(
-    output: Path,
-    source: str,
-    params: Path | None,
-    references: Path | None,
-    seed: int | None,
-    trajectory: Path | None,
-    participant: str,
-    duration: float | None,
-    feedback: bool,
-    realtime: bool | None,
-    units: str,
-    force: bool,
-    live_view: bool,
-    viewer: str | None,
-) -> RecordSummary:
-    p = load_params(params)
-    if source.startswith("openhaptics") and not p.frame_explicit:
-        p = p.with_device_frame("touch")
-        warn(
-            "--source openhaptics: using the 'touch' device frame (x_d -> -y, y_d -> z, z_d -> -x); set [device] frame to change it"
-        )
-    refs = load_reference_set(references) if references is not None else None
-    if refs is not None:
-        for w in check_demonstrable(refs, p.method):
-            warn(w)
-        if seed is not None:
-            refs = shuffled(refs, seed)
-    traj = load_trajectory(trajectory) if trajectory is not None else None
-    try:
-        dev = open_source(source, p, seed=0 if seed is None else seed, units=units)
-    except SourceSpecError as exc:
-        raise typer.BadParameter(str(exc), param_hint="--source") from None
-    if realtime is None:
-        realtime = True
-    if not realtime and not dev.clocked:
-        raise typer.BadParameter(
-            f"{source} is a live device and cannot run --fast", param_hint="--fast"
-        )
-    options = RecordOptions(
-        duration_s=duration,
-        realtime=realtime,
-        feedback=feedback,
-        participant=participant,
-        seed=-1 if seed is None else seed,
-    )
-    recorder = Recorder(dev, p, output, refs, traj, options)
-    live_viewer = None
-    if viewer is not None:
+        p = load_params(params)
+        if source.startswith("openhaptics") and not p.frame_explicit:
+            p = p.with_device_frame("touch")
+            warn(
+                "--source openhaptics: using the 'touch' device frame (x_d -> -y, y_d -> z, z_d -> -x); set [device] frame to change it"
+            )
+        refs = load_reference_set(references) if references is not None else None
+        if refs is not None:
+            for w in check_demonstrable(refs, p.method):
+                warn(w)
+            if seed is not None:
+                refs = shuffled(refs, seed)
+        traj = load_trajectory(trajectory) if trajectory is not None else None
         try:
-            live_viewer = open_viewer(viewer, traj, recorder.ee_m, p, force)
+            dev = open_source(source, p, seed=0 if seed is None else seed, units=units)
+        except SourceSpecError as exc:
+            raise typer.BadParameter(str(exc), param_hint="--source") from None
+        if realtime is None:
+            realtime = True
+        if not realtime and not dev.clocked:
+            raise typer.BadParameter(
+                f"{source} is a live device and cannot run --fast", param_hint="--fast"
+            )
+        options = RecordOptions(
+            duration_s=duration,
+            realtime=realtime,
+            feedback=feedback,
+            participant=participant,
+            seed=-1 if seed is None else seed,
+        )
+        recorder = Recorder(dev, p, output, refs, traj, options)
+        live_viewer = None
+        if viewer is not None:
+            try:
+                live_viewer = open_viewer(viewer, traj, recorder.ee_m, p, force)
+            except BaseException:
+                dev.stop()
+                raise
+        previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+        signal.signal(signal.SIGINT, lambda *_: recorder.request_stop("Ctrl-C"))
+        signal.signal(signal.SIGTERM, lambda *_: recorder.request_stop("SIGTERM"))
+        k_min, k_max = p.method.k_min_n_per_m, p.method.k_max_n_per_m
+        on_frame = live_viewer.offer if live_viewer is not None else None
+        try:
+            if live_view and realtime and out.is_terminal:
+                with Live(console=out, refresh_per_second=10, transient=False) as live:
+                    summary = recorder.run(
+                        lambda s: live.update(render_status(s, k_min, k_max)), on_frame
+                    )
+            else:
+                total = duration * p.method.rate_hz if duration is not None else None
+                with progress_bar(f"recording {output.name}") as bar:
+                    task = bar.add_task(f"recording {output.name}", total=total)
+                    summary = recorder.run(
+                        lambda s: bar.update(task, completed=s.samples), on_frame
+                    )
         except BaseException:
-            dev.stop()
+            if live_viewer is not None:
+                live_viewer.abort()
             raise
-    previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
-    signal.signal(signal.SIGINT, lambda *_: recorder.request_stop("Ctrl-C"))
-    signal.signal(signal.SIGTERM, lambda *_: recorder.request_stop("SIGTERM"))
-    k_min, k_max = p.method.k_min_n_per_m, p.method.k_max_n_per_m
-    on_frame = live_viewer.offer if live_viewer is not None else None
-    try:
-        if live_view and realtime and out.is_terminal:
-            with Live(console=out, refresh_per_second=10, transient=False) as live:
-                summary = recorder.run(
-                    lambda s: live.update(render_status(s, k_min, k_max)), on_frame
-                )
-        else:
-            total = duration * p.method.rate_hz if duration is not None else None
-            with progress_bar(f"recording {output.name}") as bar:
-                task = bar.add_task(f"recording {output.name}", total=total)
-                summary = recorder.run(lambda s: bar.update(task, completed=s.samples), on_frame)
-    except BaseException:
+        finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
         if live_viewer is not None:
-            live_viewer.abort()
-        raise
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-    if live_viewer is not None:
-        live_viewer.close(keep_serving=_wait_for_enter if viewer == "web" else None)
-        if viewer not in ("spawn", "web"):
-            out.print(f"viewer recording: {viewer} (open it with: rerun {viewer})", highlight=False)
-    return summary
+            live_viewer.close(keep_serving=_wait_for_enter if viewer == "web" else None)
+            if viewer not in ("spawn", "web"):
+                out.print(
+                    f"viewer recording: {viewer} (open it with: rerun {viewer})", highlight=False
+                )
+        return summary
 
 
 def open_viewer(sink: str, traj: object, ee_m: object, p: object, force: bool) -> object:
