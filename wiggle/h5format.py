@@ -197,21 +197,20 @@ def attr_str(obj: h5py.HLObject, name: str, default: str = "", path: Path | None
 
 
 def attr_int(obj: h5py.HLObject, name: str, path: Path) -> int | None:
-    """An integer attribute (None when absent).
+    """An integer attribute (None when absent); integers exactly, whole floats accepted.
 
     Raises
     ------
     InputError
         for a value that is not a whole number.
     """
-    value = obj.attrs.get(name)
-    if value is None:
+    if name not in obj.attrs:
         return None
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        number = math.nan
-    if not (math.isfinite(number) and number == int(number)):
+    value = obj.attrs[name]
+    if isinstance(value, int | np.integer) and not isinstance(value, bool | np.bool_):
+        return int(value)  # exact, whatever its size (a float would round a 64-bit seed)
+    number = attr_float(obj, name, path)
+    if number != int(number):
         raise InputError(path, f"must be a whole number, got {value!r}", f"attribute {name}")
     return int(number)
 

@@ -125,16 +125,6 @@ def _load(path: Path) -> _Loaded:
     )
 
 
-def _at(root: str, path: str) -> str:
-    """An entity path of ``root``'s (the file's stem when several files share a recording)."""
-    if not root:
-        return path
-    if path.startswith("world/"):
-        return f"world/{root}/{path[6:]}"
-    head, _, tail = path.partition("/")
-    return f"{head}/{root}/{tail}" if tail else f"{path}/{root}"
-
-
 def _log_item(
     rr: Any,
     rec: Any,
@@ -146,7 +136,7 @@ def _log_item(
     p = item.profile
     t = np.asarray(p.t, dtype=float)
     frames = Rotation.from_quat(p.rotation).as_matrix()
-    at = lambda path: _at(root, path)  # noqa: E731
+    at = lambda path: scene.entity(root, path)  # noqa: E731
     if len(t) > 1:
         rec.log(
             at(scene.TRAJECTORY),
@@ -171,7 +161,9 @@ def _log_item(
         rec.set_time(scene.TIMELINE, duration=float(t[i]))
         marker = s.samples.marker[i] if s is not None else None
         force = force_base[i] if force_base is not None else None
-        _log_pose(rr, rec, root, p.position[i], marker, p.axes[i], frames[i], item.reach_m, force)
+        scene.log_pose(
+            rr, rec, p.position[i], marker, p.axes[i], frames[i], item.reach_m, force, root=root
+        )
     if every_s is not None and every_s > 0:
         picks = np.searchsorted(t, np.arange(t[0], t[-1] + 1e-9, every_s))
         picks = np.unique(np.clip(picks, 0, len(t) - 1))
@@ -186,34 +178,10 @@ def _log_item(
             ),
             static=True,
         )
-    _log_trials(rr, rec, item, root, frames, on_warning)
+    _log_trials(rr, rec, item, root, on_warning)
 
 
-def _log_pose(rr, rec, root, ee, marker, axes, frame, reach, force) -> None:
-    if not root:
-        scene.log_pose(rr, rec, ee, marker, axes, frame, reach, force)
-        return
-    # The same entities, under the file's name.
-    rec.log(
-        _at(root, scene.COMMANDED),
-        rr.Ellipsoids3D(
-            half_sizes=[axes],
-            quaternions=[scene.frame_quaternion(frame)],
-            centers=[ee],
-            colors=[scene.COMMANDED_RGBA],
-            fill_mode="Solid",
-        ),
-    )
-    rec.log(_at(root, scene.EE), rr.Points3D([ee], radii=0.01, colors=[(40, 40, 40)]))
-    if marker is not None:
-        d = float(np.linalg.norm(marker - ee))
-        rec.log(
-            _at(root, scene.MARKER),
-            rr.Points3D([marker], radii=0.02, colors=[scene.marker_color(d, reach)]),
-        )
-
-
-def _log_trials(rr, rec, item: _Loaded, root: str, frames, on_warning) -> None:
+def _log_trials(rr, rec, item: _Loaded, root: str, on_warning) -> None:
     p = item.profile
     if not p.trials or not p.references:
         return
@@ -221,7 +189,7 @@ def _log_trials(rr, rec, item: _Loaded, root: str, frames, on_warning) -> None:
     if refs is None:
         return
     by_id = refs.by_id()
-    at = lambda path: _at(root, path)  # noqa: E731
+    at = lambda path: scene.entity(root, path)  # noqa: E731
     participant = item.path.stem
     try:
         scores, warnings = score_profile(p, refs, participant, path=item.path)
@@ -240,16 +208,7 @@ def _log_trials(rr, rec, item: _Loaded, root: str, frames, on_warning) -> None:
         rec.set_time(scene.TIMELINE, duration=float(trial.t_start))
         i0 = int(np.clip(np.searchsorted(t, trial.t_start), 0, len(t) - 1))
         rec.log(at(scene.EVENTS), rr.TextLog(f"trial {trial.trial + 1} start ({ref.id})"))
-        rec.log(
-            at(scene.REFERENCE),
-            rr.Ellipsoids3D(
-                half_sizes=[ref.axes],
-                quaternions=[scene.frame_quaternion(ref.frame)],
-                centers=[p.position[i0]],
-                colors=[scene.REFERENCE_RGBA],
-                fill_mode="MajorWireframe",
-            ),
-        )
+        scene.log_reference(rr, rec, p.position[i0], ref.axes, ref.frame, at(scene.REFERENCE))
     for sc in scores:
         ref = by_id[sc.reference]
         # The demonstrated ellipsoid: the profile row of the last sample with t <= t_end.
@@ -264,23 +223,10 @@ def _log_trials(rr, rec, item: _Loaded, root: str, frames, on_warning) -> None:
         rec.log(at("press"), rr.TextDocument(text))
         rec.log(
             at("world/press/commanded"),
-            rr.Ellipsoids3D(
-                half_sizes=[p.axes[i]],
-                quaternions=[p.rotation[i]],
-                centers=[p.position[i]],
-                colors=[scene.COMMANDED_RGBA],
-                fill_mode="Solid",
-            ),
+            scene.ellipsoids(rr, [p.axes[i]], [p.rotation[i]], [p.position[i]]),
         )
-        rec.log(
-            at("world/press/reference"),
-            rr.Ellipsoids3D(
-                half_sizes=[ref.axes],
-                quaternions=[scene.frame_quaternion(ref.frame)],
-                centers=[p.position[i]],
-                colors=[scene.REFERENCE_RGBA],
-                fill_mode="MajorWireframe",
-            ),
+        scene.log_reference(
+            rr, rec, p.position[i], ref.axes, ref.frame, at("world/press/reference")
         )
 
 

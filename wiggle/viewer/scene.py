@@ -81,6 +81,35 @@ def log_static(rr: ModuleType, rec: Any, trajectory: np.ndarray | None) -> None:
         )
 
 
+def entity(root: str, path: str) -> str:
+    """``path`` under ``root`` (a file's name when several share a recording):
+    ``world/<root>/...`` for 3D entities, ``<head>/<root>/...`` for the others."""
+    if not root:
+        return path
+    if path.startswith("world/"):
+        return f"world/{root}/{path[6:]}"
+    head, _, tail = path.partition("/")
+    return f"{head}/{root}/{tail}" if tail else f"{path}/{root}"
+
+
+def ellipsoids(
+    rr: ModuleType,
+    axes: np.ndarray,
+    quaternions: np.ndarray,
+    centers: np.ndarray,
+    reference: bool = False,
+) -> Any:
+    """(K, 3) half sizes, (K, 4) quaternions (x, y, z, w), (K, 3) centres: commanded ones
+    solid and blue, references as an orange wireframe."""
+    return rr.Ellipsoids3D(
+        half_sizes=axes,
+        quaternions=quaternions,
+        centers=centers,
+        colors=[REFERENCE_RGBA if reference else COMMANDED_RGBA],
+        fill_mode="MajorWireframe" if reference else "Solid",
+    )
+
+
 def log_pose(
     rr: ModuleType,
     rec: Any,
@@ -91,51 +120,41 @@ def log_pose(
     max_distance_m: float,
     force_base: np.ndarray | None = None,
     ahead: np.ndarray | None = None,
+    root: str = "",
 ) -> None:
     """The 3D state at the current time: ellipsoid, end-effector, marker, force, path ahead."""
-    rec.log(
-        COMMANDED,
-        rr.Ellipsoids3D(
-            half_sizes=[axes],
-            quaternions=[frame_quaternion(frame)],
-            centers=[ee],
-            colors=[COMMANDED_RGBA],
-            fill_mode="Solid",
-        ),
-    )
-    rec.log(EE, rr.Points3D([ee], radii=0.01, colors=[(40, 40, 40)]))
+    at = lambda path: entity(root, path)  # noqa: E731
+    rec.log(at(COMMANDED), ellipsoids(rr, [axes], [frame_quaternion(frame)], [ee]))
+    rec.log(at(EE), rr.Points3D([ee], radii=0.01, colors=[(40, 40, 40)]))
     if marker is not None:
         distance = float(np.linalg.norm(marker - ee))
         rec.log(
-            MARKER,
+            at(MARKER),
             rr.Points3D([marker], radii=0.02, colors=[marker_color(distance, max_distance_m)]),
         )
         rec.log(
-            PERTURBATION, rr.LineStrips3D([[ee, marker]], colors=[(120, 120, 120)], radii=0.002)
+            at(PERTURBATION),
+            rr.LineStrips3D([[ee, marker]], colors=[(120, 120, 120)], radii=0.002),
         )
     if force_base is not None:
         rec.log(
-            FORCE,
+            at(FORCE),
             rr.Arrows3D(vectors=[force_base * FORCE_SCALE], origins=[ee], colors=[(200, 0, 200)]),
         )
     if ahead is not None and len(ahead) > 1:
-        rec.log(AHEAD, rr.LineStrips3D([ahead], colors=[(40, 110, 255)], radii=0.004))
+        rec.log(at(AHEAD), rr.LineStrips3D([ahead], colors=[(40, 110, 255)], radii=0.004))
 
 
 def log_reference(
-    rr: ModuleType, rec: Any, center: np.ndarray, axes: np.ndarray, frame: np.ndarray
+    rr: ModuleType,
+    rec: Any,
+    center: np.ndarray,
+    axes: np.ndarray,
+    frame: np.ndarray,
+    path: str = REFERENCE,
 ) -> None:
     """The reference ellipsoid, as a wireframe in its own colour."""
-    rec.log(
-        REFERENCE,
-        rr.Ellipsoids3D(
-            half_sizes=[axes],
-            quaternions=[frame_quaternion(frame)],
-            centers=[center],
-            colors=[REFERENCE_RGBA],
-            fill_mode="MajorWireframe",
-        ),
-    )
+    rec.log(path, ellipsoids(rr, [axes], [frame_quaternion(frame)], [center], reference=True))
 
 
 def status_text(trial: int, trials: int, size_acc: float | None, orient_acc: float | None) -> str:
