@@ -149,7 +149,7 @@ def run_main(app: object) -> None:
         if State.debug:
             raise
         status = report_exception(exc)
-        if isinstance(exc, OSError | RuntimeError) and _disk_full(exc):
+        if _disk_full(exc):
             # HDF5 keeps the failed file's buffers and crashes flushing them at exit: the
             # outputs are already removed, so leave without its shutdown.
             from wiggle.output import remove_temporaries

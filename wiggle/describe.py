@@ -115,6 +115,7 @@ def _session(path: Path) -> Description:
             ("participant", info.participant or "—"),
             ("seed", f"{info.seed}" if info.seed >= 0 else "—"),
             ("complete", "yes" if info.complete else "no (not closed cleanly)"),
+            *([("stop reason", info.stop_reason)] if info.stop_reason else []),
             ("live stiffness", "yes" if r.has("stiffness") else "no"),
             ("orientation", "yes" if r.has("ee_orientation") else "unknown (none recorded)"),
             ("events", f"{len(r.events)}"),

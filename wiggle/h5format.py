@@ -22,6 +22,7 @@ import numpy as np
 
 from wiggle import __version__
 from wiggle.errors import InputError
+from wiggle.rawlog import is_raw_log, raw_log_path
 
 T = TypeVar("T")
 
@@ -108,19 +109,31 @@ def _reason(exc: Exception) -> str:
 def sniff_format(path: str | Path) -> str | None:
     """The ``format`` attribute of an HDF5 file, ``""`` for HDF5 without one, None if not HDF5.
 
+    A session in its raw-log form (:mod:`wiggle.rawlog`, left by a write that failed) is
+    a ``"wiggle-session"`` too: the session reader reads both.
+
     Raises
     ------
     InputError
         for a file with an HDF5 signature that cannot be opened (truncated, corrupt).
     """
     path = Path(path)
+    if is_raw_log(path):
+        return "wiggle-session"
+    # A recording whose HDF5 a crash left unreadable: the raw log beside it has its rows.
+    rescued = "wiggle-session" if is_raw_log(raw_log_path(path)) else None
     try:
         if not h5py.is_hdf5(path):
-            return None
+            return rescued
     except (OSError, RuntimeError):
-        return None
-    with open_hdf5(path) as f:
-        return attr_str(f, "format")
+        return rescued
+    try:
+        with open_hdf5(path) as f:
+            return attr_str(f, "format")
+    except InputError:
+        if rescued:
+            return rescued
+        raise
 
 
 def open_hdf5(path: Path) -> h5py.File:

@@ -24,11 +24,20 @@ Sessions are written for crash safety: HDF5 ``libver="latest"`` with SWMR after 
 object is created, flushed at least once a second, ``complete`` set only on a clean close.
 A crash can leave the sample datasets at different lengths; readers cut them to the
 shortest and report the session as incomplete.
+
+Every batch is first written to the session's raw log (:mod:`wiggle.rawlog`), which is
+deleted on a clean close. A write that fails (a full disk, a file-size limit) leaves HDF5
+unusable but the raw log whole: the session is rebuilt from it, or, when even that does
+not fit, the raw log is renamed to the session's name, and this module reads it as a
+session (incomplete) all the same.
 """
 
 from __future__ import annotations
 
+import contextlib
+import errno as _errno
 import json
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,7 +46,7 @@ from typing import Any
 import h5py
 import numpy as np
 
-from wiggle.errors import InputError
+from wiggle.errors import InputError, WiggleError
 from wiggle.h5format import (
     attr_float,
     attr_int,
@@ -52,7 +61,9 @@ from wiggle.h5format import (
     write_root_attrs,
 )
 from wiggle.limits import MAX_POSITION_M
+from wiggle.output import temporary_beside
 from wiggle.params import Params
+from wiggle.rawlog import RawLog, RawLogWriter, is_raw_log, raw_log_path
 
 FORMAT = "wiggle-session"
 #: Version 2 added ``/samples/ee_orientation``; version-1 files read as sessions without one.
@@ -206,6 +217,8 @@ class SessionInfo:
     format_version: int = FORMAT_VERSION
     created: str = ""
     software_version: str = ""
+    #: Why the recording ended, as the recorder stored it ("" when not stored).
+    stop_reason: str = ""
 
 
 @dataclass(frozen=True)
@@ -241,12 +254,54 @@ class SessionReader:
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
-        self._f = open_wiggle_file(self.path, FORMAT, FORMAT_VERSION)
+        self._f: h5py.File | None = None
+        self._last_t: float | None = None
+        if is_raw_log(self.path):
+            self._open_raw(RawLog(self.path), ())
+            return
+        try:
+            self._f = open_wiggle_file(self.path, FORMAT, FORMAT_VERSION)
+        except InputError as exc:
+            # A recording whose HDF5 a crash left unreadable: its raw log has every row.
+            beside = raw_log_path(self.path)
+            if not is_raw_log(beside):
+                raise
+            self._open_raw(RawLog(beside), (f"{exc}; reading its raw log {beside}",))
+            return
         try:
             self._open()
         except BaseException:
             self._f.close()
             raise
+
+    def _open_raw(self, raw: RawLog, warnings: tuple[str, ...]) -> None:
+        """A session in its raw-log form (:mod:`wiggle.rawlog`): always incomplete."""
+        path, h = raw.path, raw.header
+        if h.get("format") != FORMAT:
+            raise InputError(path, f"raw log of format {h.get('format')!r}, not {FORMAT!r}")
+        self._ds = dict(raw.columns)
+        self._n = raw.columns["t"].shape[0]
+        self.info = SessionInfo(
+            source=_header(h, "source", str, path, "unknown"),
+            rate_hz=_header(h, "rate_hz", float, path, 0.0),
+            participant=_header(h, "participant", str, path, ""),
+            seed=_seed(_header(h, "seed", int, path, None)),
+            device_info=_header(h, "device_info", dict, path, {}),
+            complete=False,
+            params=_header(h, "params", dict, path, None),
+            format_version=_header(h, "format_version", int, path, 0),
+            created=_header(h, "created", str, path, ""),
+            software_version=_header(h, "software_version", str, path, ""),
+            stop_reason="recording ended by a failed write",
+        )
+        t, kind, trial, reference = raw.events
+        check_finite(t, path, "raw log events")
+        self.events = Events(t, kind, trial, reference)
+        self.references = _header(h, "references", dict, path, None)
+        self.warnings = (
+            *warnings,
+            f"{path}: session in its raw-log form (its writing failed); reading {self._n} samples",
+        )
 
     def _open(self) -> None:
         f, path = self._f, self.path
@@ -286,11 +341,11 @@ class SessionReader:
             format_version=attr_int(f, "format_version", path) or 0,
             created=attr_str(f, "created"),
             software_version=attr_str(f, "software_version"),
+            stop_reason=attr_str(f, "stop_reason"),
         )
         self.events = _read_events(f, path)
         self.references = _read_references(f, path)
         self.warnings = tuple(warnings)
-        self._last_t: float | None = None
 
     def __len__(self) -> int:
         return self._n
@@ -303,7 +358,8 @@ class SessionReader:
 
     def close(self) -> None:
         """Close the file."""
-        self._f.close()
+        if self._f is not None:
+            self._f.close()
 
     def has(self, name: str) -> bool:
         """Whether the optional sample dataset ``name`` is present."""
@@ -334,6 +390,20 @@ class SessionReader:
         return Session(
             self.read(0, self._n), self.info, self.events, self.references, self.path, self.warnings
         )
+
+
+def _header(h: dict[str, Any], key: str, kind: type, path: Path, default: Any) -> Any:
+    """A raw log's header value, checked like the HDF5 attribute it stands for."""
+    value = h.get(key, default)
+    if value is None or value is default:
+        return value
+    if kind is float and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    if not isinstance(value, kind) or isinstance(value, bool):
+        raise InputError(path, f"{kind.__name__} expected, got {value!r:.40}", f"header key {key}")
+    if kind is float and not np.isfinite(value):
+        raise InputError(path, f"not finite: {value}", f"header key {key}")
+    return value
 
 
 def _seed(value: int | None) -> int:
@@ -379,22 +449,41 @@ def write_references(f: h5py.File, references: dict[str, Any]) -> None:
     g.attrs["conventions"] = "axes in m (semi-axes, descending); rotation quaternion (x, y, z, w)"
 
 
+class SessionWriteError(WiggleError):
+    """Writing a session failed (a full disk, a file-size limit, an I/O error); what was
+    written before is kept, and the message says how much and where.
+
+    ``errno`` is the failed write's, so a front end can tell a full disk from other faults.
+    """
+
+    def __init__(self, message: str, errno: int | None) -> None:
+        super().__init__(message)
+        self.errno = errno
+
+
 class SessionWriter:
-    """Write a session sample batch by sample batch, safe against crashes.
+    """Write a session sample batch by sample batch, safe against crashes and full disks.
 
     Parameters
     ----------
     path : the session file. Created (truncated) here; the caller decides about overwriting.
     info : the root attributes (``complete`` is ignored: it becomes true on :meth:`close`).
-    params : the resolved parameters.
+    params : the resolved parameters (or their plain-data form, :meth:`Params.to_dict`).
     references : the reference set used, or None.
     chunk_rows : HDF5 chunk size in rows.
     orientation : whether the samples carry ``ee_orientation`` (every batch then must).
+    raw_log : whether to write the raw log ahead of HDF5 (see below).
 
     Notes
     -----
     All datasets are created, then SWMR mode is switched on; after that only appends and
     flushes happen, which is what keeps a file readable after ``kill -9`` (see DESIGN 8).
+    Each batch and event goes to the raw log (:mod:`wiggle.rawlog`, ``.NAME.rawlog``)
+    before HDF5. When a write fails, :meth:`append`, :meth:`flush` and :meth:`close` raise
+    :class:`SessionWriteError` after keeping every row written before: the session is
+    rebuilt from the raw log as an incomplete session, or, when that does not fit either,
+    the raw log itself is renamed to ``path`` (which :class:`SessionReader` reads). After
+    that the writer is closed and further calls do nothing.
     """
 
     @signals_held
@@ -402,15 +491,38 @@ class SessionWriter:
         self,
         path: str | Path,
         info: SessionInfo,
-        params: Params,
+        params: Params | dict[str, Any],
         references: dict[str, Any] | None = None,
         chunk_rows: int = 1024,
         orientation: bool = False,
+        raw_log: bool = True,
     ) -> None:
         self.path = Path(path)
+        self._params = params.to_dict() if isinstance(params, Params) else params
+        self._raw: RawLogWriter | None = None
         self._f = h5py.File(self.path, "w", libver="latest")
+        try:
+            self._create(info, references, chunk_rows, orientation, raw_log)
+        except BaseException:
+            # Nothing was recorded yet: a file that could not even be set up is removed.
+            with contextlib.suppress(Exception):
+                self._f.close()
+            if self._raw is not None:
+                self._raw.close()
+            self.path.unlink(missing_ok=True)
+            raw_log_path(self.path).unlink(missing_ok=True)
+            raise
+
+    def _create(
+        self,
+        info: SessionInfo,
+        references: dict[str, Any] | None,
+        chunk_rows: int,
+        orientation: bool,
+        raw_log: bool,
+    ) -> None:
         f = self._f
-        write_root_attrs(f, FORMAT, FORMAT_VERSION, params.to_dict())
+        write_root_attrs(f, FORMAT, FORMAT_VERSION, self._params)
         f.attrs["source"] = info.source
         f.attrs["rate_hz"] = float(info.rate_hz)
         f.attrs["participant"] = info.participant
@@ -443,6 +555,22 @@ class SessionWriter:
         self._ev["t"].attrs["units"] = "s"
         if references is not None:
             write_references(f, references)
+        if raw_log:
+            header = {
+                "format": FORMAT,
+                "format_version": FORMAT_VERSION,
+                "software_version": attr_str(f, "software_version"),
+                "created": attr_str(f, "created"),
+                "source": info.source,
+                "rate_hz": float(info.rate_hz),
+                "participant": info.participant,
+                "seed": int(info.seed),
+                "device_info": info.device_info,
+                "params": self._params,
+                "references": references,
+                "orientation": orientation,
+            }
+            self._raw = RawLogWriter(raw_log_path(self.path), header)
         f.swmr_mode = True
         self.n = 0
         self.n_events = 0
@@ -451,35 +579,57 @@ class SessionWriter:
     def append(self, samples: Samples) -> None:
         """Append a batch of samples (missing optional fields are written as zeros)."""
         m = len(samples)
-        if m == 0:
+        if m == 0 or self._closed:
             return
+        columns = {}
         for name, ds in self._ds.items():
             values = getattr(samples, name)
             if values is None:
                 if name in ONLY_WHEN_KNOWN:
                     raise ValueError(f"samples without {name} for a session that has it")
                 values = np.zeros((m, *ds.shape[1:]), dtype=ds.dtype)
-            ds.resize(self.n + m, axis=0)
-            ds[self.n :] = values
+            columns[name] = values
+        try:
+            if self._raw is not None:
+                self._raw.append(columns, m)
+            for name, ds in self._ds.items():
+                ds.resize(self.n + m, axis=0)
+                ds[self.n :] = columns[name]
+        except (OSError, RuntimeError) as exc:
+            self._keep_what_was_written(exc)
         self.n += m
 
     def add_event(self, t: float, kind: str, trial: int, reference: str = "") -> None:
         """Append one trial event."""
+        if self._closed:
+            return
+        if self._raw is not None:
+            self._raw.add_event(t, kind, trial, reference)
         k = self.n_events
-        for name, value in (
-            ("t", t),
-            ("kind", kind.encode()),
-            ("trial", trial),
-            ("reference", reference.encode()),
-        ):
-            ds = self._ev[name]
-            ds.resize(k + 1, axis=0)
-            ds[k] = value
+        try:
+            for name, value in (
+                ("t", t),
+                ("kind", kind.encode()),
+                ("trial", trial),
+                ("reference", reference.encode()),
+            ):
+                ds = self._ev[name]
+                ds.resize(k + 1, axis=0)
+                ds[k] = value
+        except (OSError, RuntimeError) as exc:
+            self._keep_what_was_written(exc)
         self.n_events += 1
 
     def flush(self) -> None:
         """Make everything appended so far durable and visible to readers."""
-        self._f.flush()
+        if self._closed:
+            return
+        try:
+            if self._raw is not None:
+                self._raw.sync()
+            self._f.flush()
+        except (OSError, RuntimeError) as exc:
+            self._keep_what_was_written(exc)
 
     @signals_held
     def close(self, complete: bool = True, stop_reason: str = "") -> None:
@@ -490,19 +640,96 @@ class SessionWriter:
         """
         if self._closed:
             return
+        try:
+            if self._raw is not None:
+                self._raw.sync()
+            self._f.close()
+            if complete or stop_reason:
+                with h5py.File(self.path, "r+") as f:
+                    f.attrs["complete"] = bool(complete)
+                    if stop_reason:
+                        f.attrs["stop_reason"] = stop_reason
+        except (OSError, RuntimeError) as exc:
+            self._keep_what_was_written(exc, stop_reason)
         self._closed = True
-        self._f.close()
-        if complete or stop_reason:
-            with h5py.File(self.path, "r+") as f:
-                f.attrs["complete"] = bool(complete)
-                if stop_reason:
-                    f.attrs["stop_reason"] = stop_reason
+        if self._raw is not None:
+            self._raw.close()
+            raw_log_path(self.path).unlink(missing_ok=True)
+
+    @signals_held
+    def _keep_what_was_written(self, exc: BaseException, stop_reason: str = "") -> None:
+        """After a failed write: keep every row of the raw log as the session, then raise."""
+        self._closed = True
+        with contextlib.suppress(Exception):
+            self._f.close()  # HDF5's state after a failed write is not to be trusted
+        reason = " ".join(str(getattr(exc, "strerror", None) or exc).split())
+        code = getattr(exc, "errno", None)
+        if code is None:
+            code = next(
+                (c for c in (_errno.ENOSPC, _errno.EFBIG) if f"errno = {c}," in reason), None
+            )
+        if self._raw is None:
+            raise SessionWriteError(f"{self.path}: writing the session failed ({reason})", code)
+        with contextlib.suppress(OSError):
+            self._raw.sync()  # events queued since the last batch, if they still fit
+        self._raw.close()
+        raw = RawLog(raw_log_path(self.path))
+        n = raw.columns["t"].shape[0]
+        span = f" ({raw.columns['t'][n - 1]:.3f} s)" if n else ""
+        kept = f"kept {n} samples{span} and {len(raw.events[0])} events"
+        note = f"writing failed ({reason})" + (f"; {stop_reason}" if stop_reason else "")
+        # The broken HDF5 holds nothing the raw log lacks; removing it first frees its space.
+        self.path.unlink(missing_ok=True)
+        tmp = self.path.with_name(f".{self.path.name}.rebuilt")
+        try:
+            tmp = temporary_beside(self.path)
+            _session_from_raw_log(raw, tmp, note)
+            os.replace(tmp, self.path)
+            raw_log_path(self.path).unlink()
+            form = "as an incomplete session"
+        except (OSError, RuntimeError, SessionWriteError):
+            tmp.unlink(missing_ok=True)
+            os.replace(raw_log_path(self.path), self.path)
+            form = "in its raw-log form (no room to convert it; wiggle reads it as it is)"
+        raise SessionWriteError(
+            f"{self.path}: {note}; {kept} in the session, {form}", code
+        ) from None
 
     def __enter__(self) -> SessionWriter:
         return self
 
     def __exit__(self, exc_type: object, *exc: object) -> None:
         self.close(complete=exc_type is None)
+
+
+def _session_from_raw_log(raw: RawLog, path: Path, stop_reason: str) -> None:
+    """Write the session a raw log holds to ``path`` as an HDF5 session marked incomplete."""
+    h = raw.header
+    info = SessionInfo(
+        source=h["source"],
+        rate_hz=h["rate_hz"],
+        participant=h["participant"],
+        seed=h["seed"],
+        device_info=h["device_info"],
+    )
+    n = raw.columns["t"].shape[0]
+    w = SessionWriter(
+        path,
+        info,
+        h["params"],
+        h["references"],
+        chunk_rows=max(1, min(n, 1 << 16)),
+        orientation=bool(h["orientation"]),
+        raw_log=False,
+    )
+    try:
+        step = 1 << 16
+        for start in range(0, n, step):
+            w.append(Samples(**{k: c[start : start + step] for k, c in raw.columns.items()}))
+        for t, kind, trial, ref in zip(*raw.events, strict=True):
+            w.add_event(float(t), kind, int(trial), ref)
+    finally:
+        w.close(complete=False, stop_reason=stop_reason)
 
 
 def write_session(path: str | Path, session: Session, params: Params) -> None:
