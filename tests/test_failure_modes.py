@@ -176,6 +176,36 @@ def test_a_signal_mid_compute_ends_it_cleanly(big_session, tmp_path, sig, status
     assert list(tmp_path.iterdir()) == []  # no .part, no output
 
 
+def _catches(pid: int, sig: int) -> bool:
+    """Whether process ``pid`` has a handler installed for ``sig`` (from /proc)."""
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("SigCgt:"):
+            return bool(int(line.split()[1], 16) >> (sig - 1) & 1)
+    return False
+
+
+@pytest.mark.parametrize(("sig", "status"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_signal_while_importing_is_one_line(tmp_path, sig, status):
+    """The signal lands right after the entry point installs its handlers, that is, at the
+    start of the heavy imports (numpy, h5py, typer: hundreds of ms), before any command."""
+    proc = subprocess.Popen(
+        [WIGGLE, "compute", FIG3_CSV, "-o", str(tmp_path / "p.h5")],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    # Python itself catches SIGINT from start-up; SIGTERM is caught only by wiggle's entry.
+    deadline = time.monotonic() + 30
+    while not _catches(proc.pid, signal.SIGTERM) and time.monotonic() < deadline:
+        time.sleep(0.0005)
+    proc.send_signal(sig)
+    _, stderr = proc.communicate(timeout=30)
+    assert proc.returncode == status, stderr
+    lines = [ln for ln in stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("interrupted"), stderr
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_no_floating_point_warning_reaches_the_terminal(tmp_path):
     import numpy as np
     from conftest import write_csv
@@ -348,3 +378,21 @@ def test_profiles_without_trial_ends_or_rows(files, tmp_path):
     res = run("export", empty, "-o", tmp_path / "e.csv", "--format", "matrix")
     assert_one_line_error(res, "0 samples")
     assert not (tmp_path / "e.csv").exists()
+
+
+def test_a_non_finite_computed_value_never_reaches_the_profile(tmp_path, monkeypatch):
+    """The writer's last gate: were the kernel ever to give a NaN, nothing is written."""
+    import wiggle.compute as compute_module
+    from wiggle.errors import WiggleError
+
+    real = compute_module.haptic_stiffness
+
+    def poisoned(k, *args):
+        out = real(k, *args)
+        out[len(out) // 2, 1, 2] = np.nan
+        return out
+
+    monkeypatch.setattr(compute_module, "haptic_stiffness", poisoned)
+    with pytest.raises(WiggleError, match=r"NaN or Inf haptic_stiffness at profile row \d+"):
+        compute_profile(FIG3_CSV, tmp_path / "p.h5")
+    assert list(tmp_path.iterdir()) == []

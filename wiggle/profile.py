@@ -28,7 +28,7 @@ from typing import Any
 import h5py
 import numpy as np
 
-from wiggle.errors import InputError
+from wiggle.errors import InputError, WiggleError
 from wiggle.h5format import (
     attr_float,
     attr_int,
@@ -141,6 +141,15 @@ class ProfileWriter:
         """Append rows: one keyword per field of :data:`PROFILE_FIELDS` (and ``orientation``
         when the writer has it), equal lengths."""
         m = len(columns["t"])
+        for name, values in columns.items():
+            # The last gate before the file: nothing non-finite is ever written (bounded
+            # inputs should make it impossible; if not, this says where, not the file).
+            if values.dtype.kind == "f" and not np.isfinite(values).all():
+                row = int(np.argmax(~np.isfinite(values.reshape(m, -1)).all(axis=1)))
+                raise WiggleError(
+                    f"computed a NaN or Inf {name} at profile row {self.n + row} "
+                    f"(t = {columns['t'][row]:.6g} s); nothing was written"
+                )
         for name, ds in self._ds.items():
             ds.resize(self.n + m, axis=0)
             ds[self.n :] = columns[name]
