@@ -54,3 +54,22 @@ def inspect(
                 tr.reference or "—",
             )
         out.print(tt)
+    if d.history:
+        ht = Table(title=f"history ({len(d.history)}, oldest first)", title_justify="left")
+        for col in ("#", "operation", "arguments", "sources (sha256)"):
+            ht.add_column(col)
+        for k, entry in enumerate(d.history, 1):
+            args = entry.get("arguments") or {}
+            sources = entry.get("sources") or []
+            ht.add_row(
+                str(k),
+                str(entry.get("operation", "?")),
+                "\n".join(f"{key} = {value}" for key, value in args.items()) or "—",
+                "\n".join(
+                    f"{src.get('path', '?')} ({str(src.get('sha256', ''))[:12]})"
+                    for src in sources
+                    if isinstance(src, dict)
+                )
+                or "—",
+            )
+        out.print(ht)

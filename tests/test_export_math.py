@@ -18,9 +18,9 @@ from wiggle.export.damping import (
 )
 from wiggle.export.frames import track_frames
 from wiggle.export.resample import Samples, output_grid, resample, time_scaled
-from wiggle.export.spd import lambda_max_sym6, sym6
 from wiggle.export.stability import kronander_billard
 from wiggle.export.targets import TARGETS, markdown_table
+from wiggle.spd import lambda_max_sym6, sym6
 
 
 def random_spd(rng, n, lo=100.0, hi=1000.0):

@@ -255,14 +255,18 @@ def test_session_where_profile_expected(session_file):
 
 @pytest.mark.parametrize("which", ["session", "profile"])
 def test_newer_format_version_is_refused(tmp_path, session_file, profile_file, which):
+    from wiggle.profile import FORMAT_VERSION as PROFILE_VERSION
+    from wiggle.session import FORMAT_VERSION as SESSION_VERSION
+
     path = session_file if which == "session" else profile_file
+    current = SESSION_VERSION if which == "session" else PROFILE_VERSION
     with h5py.File(path, "r+") as f:
-        f.attrs["format_version"] = np.int64(3)
+        f.attrs["format_version"] = np.int64(current + 1)
     reader = read_session if which == "session" else read_profile
     with pytest.raises(InputError) as exc:
         reader(path)
     assert "format_version" in str(exc.value) or "version" in str(exc.value)
-    assert "2" in str(exc.value)
+    assert str(current) in str(exc.value)
 
 
 @pytest.mark.parametrize("reader", [read_session, read_profile])
@@ -330,8 +334,9 @@ def test_profile_round_trip_through_compute(tmp_path):
     p = read_profile(out)
     with h5py.File(out, "r") as f:
         assert f.attrs["format"] == "wiggle-profile"
-        assert int(f.attrs["format_version"]) == 2
-        for name in ("t", "position", "stiffness", "axes", "rotation", "valid", "haptic_stiffness"):
+        assert int(f.attrs["format_version"]) == 3
+        names = ("t", "position", "stiffness", "axes", "rotation", "valid", "haptic_stiffness")
+        for name in (*names, "covariance"):
             np.testing.assert_array_equal(getattr(p, name), f[name][()], err_msg=name)
             assert "units" in f[name].attrs
         assert f.attrs["source_sha256"] == hashlib.sha256(src.read_bytes()).hexdigest()
@@ -345,6 +350,17 @@ def test_profile_round_trip_through_compute(tmp_path):
     assert p.info.params == Params().to_dict() | {"origin": f"{src} (stored)"}
     assert p.info.software_version == wiggle.__version__
     assert p.references == REFS
+    # covariance: numpy's population covariance of each full window of x - x_m
+    pert = samples.ee - samples.marker
+    for i in (99, 100, 250, 319):
+        want_cov = np.cov(pert[i - 99 : i + 1].T, bias=True)
+        np.testing.assert_allclose(p.covariance[i], want_cov, rtol=1e-9, atol=1e-15)
+    # history: one compute entry naming the session by path and hash
+    (entry,) = p.info.history
+    assert entry["operation"] == "compute"
+    assert entry["sources"] == [
+        {"path": str(src), "sha256": hashlib.sha256(src.read_bytes()).hexdigest()}
+    ]
     # trials carried over: two presses in make_samples, references a and b
     want = trials_from_events(events)
     assert [(tr.trial, tr.t_start, tr.t_end, tr.reference) for tr in p.trials] == [

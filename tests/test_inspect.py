@@ -17,6 +17,7 @@ from conftest import (
 
 from wiggle.compute import compute_profile
 from wiggle.params import Params
+from wiggle.profile import FORMAT_VERSION as PROFILE_VERSION
 from wiggle.session import Session, SessionInfo, SessionWriter, events_from_buttons, write_session
 
 
@@ -63,7 +64,7 @@ def test_inspect_profile(tmp_path, wiggle):
     res = wiggle("inspect", out)
     assert res.returncode == 0, res.stderr
     o = res.stdout
-    assert "wiggle-profile v2" in o
+    assert f"wiggle-profile v{PROFILE_VERSION}" in o
     assert fact(o, "samples", "1000")
     assert fact(o, "window", "100 samples")
     assert fact(o, "valid", "90.1 %")  # 901 of 1000 samples past warm-up

@@ -367,6 +367,21 @@ def test_out_must_be_c_contiguous():
         np.zeros((4, 3, 3)).transpose(0, 2, 1),
         out.gains.copy(),
         out.valid.copy(),
+        out.covariance.copy(),
     )
     with pytest.raises(ValueError, match="C-contiguous"):
         stiffness_from_covariance(cov, M, out=strided)
+
+
+def test_the_batch_carries_the_window_covariance_it_came_from():
+    """Sigma per row against numpy's own covariance of the window (population form)."""
+    from wiggle.method import stiffness_batch
+
+    rng = np.random.default_rng(5)
+    p = rng.normal(scale=[0.2, 0.05, 0.1], size=(700, 3))
+    L = 100
+    batch = stiffness_batch(p, L, M, threads=1, piece_rows=256)
+    for i in (L - 1, L, 333, 699):
+        want = np.cov(p[i - L + 1 : i + 1].T, bias=True)
+        np.testing.assert_allclose(batch.covariance[i], want, rtol=1e-10, atol=1e-15)
+    assert not batch.covariance[: L - 1].any()  # warm-up: no window, zeros

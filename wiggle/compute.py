@@ -7,14 +7,15 @@ grow with the session's length.
 
 from __future__ import annotations
 
-import hashlib
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from wiggle import provenance
 from wiggle.csv_import import Trajectory, load_csv_session
 from wiggle.errors import InputError
 from wiggle.h5format import sniff_format
@@ -23,6 +24,7 @@ from wiggle.method import stiffness_batch
 from wiggle.output import atomic_output, check_output
 from wiggle.params import Params
 from wiggle.profile import ProfileInfo, ProfileWriter
+from wiggle.provenance import file_sha256, operation
 from wiggle.session import FORMAT as SESSION_FORMAT
 from wiggle.session import Session, SessionReader, trials_from_events
 
@@ -64,15 +66,6 @@ class ComputeSummary:
     trials: int
     params: Params
     warnings: tuple[str, ...]
-
-
-def file_sha256(path: Path) -> str:
-    """Hex SHA-256 of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        while block := f.read(1 << 20):
-            h.update(block)
-    return h.hexdigest()
 
 
 def open_session_input(
@@ -194,12 +187,19 @@ def _compute(
     warnings = list(source.warnings) + warnings_rate
     chunk = max(1, chunk_samples // window) * window
     m, h = params.method, params.haptic
+    sha256 = file_sha256(input_path)
+    arguments: dict[str, Any] = {"params": params.origin, "window_samples": window}
+    sources = [provenance.source(input_path, sha256)]
+    if trajectory is not None:
+        arguments["trajectory"] = str(trajectory.path)
+        sources.append(provenance.source(trajectory.path))
     info = ProfileInfo(
         source_file=str(input_path),
-        source_sha256=file_sha256(input_path),
+        source_sha256=sha256,
         rate_hz=rate,
         window_samples=window,
         params=params.to_dict(),
+        history=(operation("compute", arguments, sources),),
     )
     dmin, dmax = np.full(3, np.inf), np.full(3, -np.inf)
     pmin, pmax = np.inf, -np.inf
@@ -246,6 +246,7 @@ def _compute(
                     rotation=batch.rotation[keep],
                     valid=valid,
                     haptic_stiffness=haptic_stiffness(k, m, h),
+                    covariance=batch.covariance[keep],
                 )
                 if valid.any():
                     diag = np.diagonal(k[valid], axis1=1, axis2=2)

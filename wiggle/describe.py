@@ -36,6 +36,8 @@ class Description:
     params: dict[str, Any] | None = None
     trials: tuple[Trial, ...] = ()
     warnings: tuple[str, ...] = field(default_factory=tuple)
+    #: A profile's history (see :mod:`wiggle.provenance`), oldest first.
+    history: tuple[dict[str, Any], ...] = ()
 
 
 def describe(path: str | Path) -> Description:
@@ -145,6 +147,10 @@ def _profile(path: Path) -> Description:
         ("window", f"{p.info.window_samples} samples"),
         ("valid", f"{valid.mean() * 100:.1f} %" if len(p) else "—"),
         ("orientation", "yes" if p.orientation is not None else "unknown (none recorded)"),
+        (
+            "covariance",
+            "yes" if p.covariance is not None else "no (older format: compose from its session)",
+        ),
     ]
     if valid.any():
         diag = np.diagonal(p.stiffness[valid], axis1=1, axis2=2)
@@ -170,6 +176,7 @@ def _profile(path: Path) -> Description:
         tuple(facts),
         p.info.params,
         p.trials,
+        history=p.info.history,
     )
 
 

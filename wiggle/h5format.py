@@ -248,21 +248,23 @@ def attr_float(obj: h5py.HLObject, name: str, path: Path, default: float = 0.0) 
     return number
 
 
-def attr_json(obj: h5py.HLObject, name: str, path: Path) -> Any:
-    """A JSON attribute, parsed; a JSON object where one is expected (the default ``{}``).
+def attr_json(obj: h5py.HLObject, name: str, path: Path, kind: type = dict) -> Any:
+    """A JSON attribute, parsed; a JSON object (or ``kind``: list) where one is expected
+    (the default: empty).
 
     Raises
     ------
     InputError
-        for text that is not JSON, or JSON that is not an object.
+        for text that is not JSON, or JSON that is not of ``kind``.
     """
     try:
-        data = json.loads(attr_str(obj, name, "{}", path))
-    except json.JSONDecodeError:
+        data = json.loads(attr_str(obj, name, json.dumps(kind()), path))
+    except (json.JSONDecodeError, RecursionError):
         raise InputError(path, "is not valid JSON", f"attribute {name}") from None
-    if not isinstance(data, dict):
+    if not isinstance(data, kind):
+        expected = "a JSON object" if kind is dict else f"a JSON {kind.__name__}"
         raise InputError(
-            path, f"must be a JSON object, got {type(data).__name__}", f"attribute {name}"
+            path, f"must be {expected}, got {type(data).__name__}", f"attribute {name}"
         )
     return data
 

@@ -9,6 +9,9 @@ from __future__ import annotations
 
 #: |position| of any point, deviation or marker, m: a robot's workspace is metres across.
 MAX_POSITION_M = 1.0e3
+#: |time| of any sample or event, s: about 127 years, so a UNIX time stamp (until 2096) is
+#: one, and its nanoseconds fit a signed 64-bit integer (what bags and the viewer store).
+MAX_TIME_S = 4.0e9
 #: Loop or sample rate, Hz (a haptic servo runs at 1 kHz).
 MAX_RATE_HZ = 1.0e5
 #: Samples in one sliding window.

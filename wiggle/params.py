@@ -201,7 +201,7 @@ def _build(data: dict[str, Any], origin: str, path: Path | None) -> Params:
         section = "method" if key in method else "haptic"
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise InputError(path, f"must be a number, got {value!r}", f"key {section}.{key}")
-        if not math.isfinite(value) or value <= 0:
+        if not _finite(value) or value <= 0:
             raise InputError(
                 path, f"must be a positive finite number, got {value!r}", f"key {section}.{key}"
             )
@@ -248,7 +248,7 @@ def _build(data: dict[str, Any], origin: str, path: Path | None) -> Params:
     elif (
         isinstance(scale, bool)
         or not isinstance(scale, int | float)
-        or not math.isfinite(scale)
+        or not _finite(scale)
         or scale <= 0
     ):
         raise InputError(
@@ -257,6 +257,15 @@ def _build(data: dict[str, Any], origin: str, path: Path | None) -> Params:
     return Params(
         m, h, DeviceParams(frame, float(scale)), origin, frame_explicit="frame" in device_raw
     )
+
+
+def _finite(value: int | float) -> bool:
+    """Whether a number is finite; an integer too large for a float is not (stored JSON and
+    TOML keep integers of any size, and ``float()`` of one would overflow)."""
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False
 
 
 def _upper_bound(key: str) -> tuple[float, str] | None:
@@ -302,7 +311,7 @@ def unit_quaternion(value: Any, path: Path | None, where: str) -> tuple[float, f
     """Validate a unit quaternion (x, y, z, w) within 1e-6 and return it normalised."""
     try:
         q = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise InputError(
             path, f"must be a quaternion [qx, qy, qz, qw], got {value!r}", where
         ) from None

@@ -14,13 +14,21 @@ Layout (HDF5; SI units, base frame REP-103, quaternions (x, y, z, w), matrices r
     /orientation       (N, 4)     -     equilibrium (end-effector) orientation, quaternion
                                         (x, y, z, w), base frame, sign-continuous; only
                                         when known (format version 2): absent = unknown
+    /covariance        (N, 3, 3)  m^2   window covariance Sigma (eq. 2) that K comes from
+                                        (format version 3; zeros where not valid); what
+                                        ``wiggle compose`` adds
     /trials/           trial, t_start, t_end, reference   (from the session's events)
     /references/       carried over from the session
+
+The root attribute ``history`` (JSON list, oldest first; format version 3) records how the
+profile was made: one entry per operation (``compute``, ``compose``, ``edit``), each with
+its arguments and its sources (path, SHA-256, and a source profile's own history).
 """
 
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -41,12 +49,13 @@ from wiggle.h5format import (
     signals_held,
     write_root_attrs,
 )
-from wiggle.limits import MAX_POSITION_M
+from wiggle.limits import MAX_POSITION_M, MAX_STIFFNESS_N_PER_M, MAX_TIME_S
 from wiggle.session import Trial, write_references
 
 FORMAT = "wiggle-profile"
-#: Version 2 added ``/orientation``; version-1 files read as profiles without one.
-FORMAT_VERSION = 2
+#: Version 2 added ``/orientation``, version 3 ``/covariance`` and ``history``; older files
+#: read as profiles without them.
+FORMAT_VERSION = 3
 
 # name, trailing shape, dtype, units
 PROFILE_FIELDS: tuple[tuple[str, tuple[int, ...], str, str], ...] = (
@@ -60,6 +69,8 @@ PROFILE_FIELDS: tuple[tuple[str, tuple[int, ...], str, str], ...] = (
 )
 #: The optional field: written only when known, never as identity.
 ORIENTATION_FIELD = ("orientation", (4,), "f8", "quaternion (x, y, z, w)")
+#: Written by this version always; absent from profiles of format versions 1 and 2.
+COVARIANCE_FIELD = ("covariance", (3, 3), "f8", "m^2")
 
 
 @dataclass(frozen=True)
@@ -74,6 +85,8 @@ class ProfileInfo:
     format_version: int = FORMAT_VERSION
     created: str = ""
     software_version: str = ""
+    #: How the profile was made, oldest first (see the module docstring); JSON-able.
+    history: tuple[dict[str, Any], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -93,6 +106,8 @@ class Profile:
     path: Path | None = None
     #: (N, 4) equilibrium orientation (x, y, z, w), base frame; None when unknown.
     orientation: np.ndarray | None = None
+    #: (N, 3, 3) window covariance in m^2; None in profiles older than format version 3.
+    covariance: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.t)
@@ -107,11 +122,18 @@ class ProfileWriter:
     info : root attributes.
     chunk_rows : HDF5 chunk size in rows.
     orientation : whether the rows carry ``orientation`` (every ``append`` then must).
+    covariance : whether the rows carry ``covariance`` (every ``append`` then must); None:
+        as the first ``append`` does. Profiles without it cannot be composed.
     """
 
     @signals_held
     def __init__(
-        self, path: str | Path, info: ProfileInfo, chunk_rows: int = 4096, orientation: bool = False
+        self,
+        path: str | Path,
+        info: ProfileInfo,
+        chunk_rows: int = 4096,
+        orientation: bool = False,
+        covariance: bool | None = None,
     ) -> None:
         self.path = Path(path)
         self._f = h5py.File(self.path, "w")
@@ -121,14 +143,15 @@ class ProfileWriter:
         f.attrs["source_sha256"] = info.source_sha256
         f.attrs["rate_hz"] = float(info.rate_hz)
         f.attrs["window_samples"] = np.int64(info.window_samples)
-        self._ds = {}
-        fields = PROFILE_FIELDS + ((ORIENTATION_FIELD,) if orientation else ())
-        for name, tail, dtype, units in fields:
-            ds = f.create_dataset(
-                name, (0, *tail), dtype=dtype, maxshape=(None, *tail), chunks=(chunk_rows, *tail)
-            )
-            ds.attrs["units"] = units
-            self._ds[name] = ds
+        f.attrs["history"] = json.dumps(list(info.history))
+        self._ds: dict[str, h5py.Dataset] = {}
+        self._chunk_rows = chunk_rows
+        self._covariance = covariance
+        fields = (*PROFILE_FIELDS, *((ORIENTATION_FIELD,) if orientation else ()))
+        for field_ in fields:
+            self._create(field_)
+        if covariance:
+            self._create(COVARIANCE_FIELD)
         self._ds["rotation"].attrs["convention"] = (
             "quaternion (x, y, z, w), frame columns ordered as axes, det +1"
         )
@@ -137,10 +160,25 @@ class ProfileWriter:
             self._ds["orientation"].attrs["frame"] = "base"
         self.n = 0
 
+    def _create(self, spec: tuple[str, tuple[int, ...], str, str]) -> None:
+        name, tail, dtype, units = spec
+        ds = self._f.create_dataset(
+            name, (0, *tail), dtype=dtype, maxshape=(None, *tail), chunks=(self._chunk_rows, *tail)
+        )
+        ds.attrs["units"] = units
+        self._ds[name] = ds
+
     def append(self, **columns: np.ndarray) -> None:
         """Append rows: one keyword per field of :data:`PROFILE_FIELDS` (and ``orientation``
         when the writer has it), equal lengths."""
         m = len(columns["t"])
+        far = np.abs(columns["t"]) > MAX_TIME_S
+        if far.any():
+            row = int(np.argmax(far))
+            raise WiggleError(
+                f"time t = {columns['t'][row]:.6g} s at profile row {self.n + row} is beyond "
+                f"the limit {MAX_TIME_S:g} s; nothing was written"
+            )
         for name, values in columns.items():
             # The last gate before the file: nothing non-finite is ever written (bounded
             # inputs should make it impossible; if not, this says where, not the file).
@@ -150,6 +188,10 @@ class ProfileWriter:
                     f"computed a NaN or Inf {name} at profile row {self.n + row} "
                     f"(t = {columns['t'][row]:.6g} s); nothing was written"
                 )
+        if self._covariance is None:
+            self._covariance = "covariance" in columns
+            if self._covariance:
+                self._create(COVARIANCE_FIELD)
         for name, ds in self._ds.items():
             ds.resize(self.n + m, axis=0)
             ds[self.n :] = columns[name]
@@ -160,6 +202,13 @@ class ProfileWriter:
         self, trials: list[Trial] | tuple[Trial, ...], references: dict[str, Any] | None
     ) -> None:
         """Write trials and references and close the file."""
+        for tr in trials:
+            for label, value in (("starts", tr.t_start), ("ends", tr.t_end)):
+                if not (math.isfinite(value) and abs(value) <= MAX_TIME_S):
+                    raise WiggleError(
+                        f"trial {tr.trial} {label} at t = {value:.6g} s, not a finite time "
+                        f"within {MAX_TIME_S:g} s; nothing was written"
+                    )
         f = self._f
         g = f.create_group("trials")
         g.create_dataset("trial", data=np.array([tr.trial for tr in trials], dtype=np.int64))
@@ -182,6 +231,16 @@ class ProfileWriter:
         self._f.close()
 
 
+#: Physical bounds on the stored values (past them a file is damaged, not a demonstration).
+_LIMITS = {
+    "t": MAX_TIME_S,
+    "position": MAX_POSITION_M,
+    "axes": MAX_POSITION_M,
+    "stiffness": MAX_STIFFNESS_N_PER_M,
+    "haptic_stiffness": MAX_STIFFNESS_N_PER_M,
+}
+
+
 def read_profile(path: str | Path) -> Profile:
     """Read a whole profile file.
 
@@ -201,10 +260,18 @@ def read_profile(path: str | Path) -> Profile:
             elif len(values) != n:
                 raise InputError(path, f"has {len(values)} rows, expected {n}", f"dataset /{name}")
             if name != "valid":
-                check_finite(
-                    values, path, f"/{name}", limit=MAX_POSITION_M if name == "position" else None
-                )
+                check_finite(values, path, f"/{name}", limit=_LIMITS.get(name))
+            if name == "rotation":
+                check_unit_quaternions(values, path, "/rotation")
             data[name] = values
+        if "covariance" in f:
+            values = dataset(f, "covariance", path, (3, 3))[()]
+            if len(values) != n:
+                raise InputError(
+                    path, f"has {len(values)} rows, expected {n}", "dataset /covariance"
+                )
+            check_finite(values, path, "/covariance", limit=MAX_POSITION_M**2)
+            data["covariance"] = values
         if "orientation" in f:
             values = dataset(f, "orientation", path, (4,))[()]
             if len(values) != n:
@@ -223,31 +290,55 @@ def read_profile(path: str | Path) -> Profile:
             format_version=attr_int(f, "format_version", path) or 0,
             created=attr_str(f, "created"),
             software_version=attr_str(f, "software_version"),
+            history=_history(f, path),
         )
-        trials: tuple[Trial, ...] = ()
-        if "trials" in f:
-            g = f["trials"]
-            for name in ("trial", "t_start", "t_end", "reference"):
-                if name not in g:
-                    raise InputError(path, "missing", f"dataset /trials/{name}")
-            lengths = {
-                name: g[name].shape[0] for name in ("trial", "t_start", "t_end", "reference")
-            }
-            if len(set(lengths.values())) > 1:
-                raise InputError(
-                    path, f"trial datasets of unequal lengths {lengths}", "group /trials"
-                )
-            for name in ("t_start", "t_end"):
-                check_finite(np.asarray(g[name][()], dtype=float), path, f"/trials/{name}")
-            trials = tuple(
-                Trial(int(k), float(a), float(b), r.decode())
-                for k, a, b, r in zip(
-                    g["trial"][()],
-                    g["t_start"][()],
-                    g["t_end"][()],
-                    g["reference"][()],
-                    strict=True,
-                )
-            )
-        references = json.loads(attr_str(f["references"], "set")) if "references" in f else None
+        trials = _read_trials(f, path) if "trials" in f else ()
+        references = attr_json(f["references"], "set", path) if "references" in f else None
     return Profile(**data, info=info, trials=trials, references=references, path=path)
+
+
+def _read_trials(f: h5py.File, path: Path) -> tuple[Trial, ...]:
+    """The trials: four (N,) datasets of equal length, validated (type, shape, encoding,
+    finite times within :data:`~wiggle.limits.MAX_TIME_S`)."""
+    if not isinstance(f["trials"], h5py.Group):
+        raise InputError(path, "is a dataset, expected a group", "group /trials")
+    trial = dataset(f, "trials/trial", path, kinds="iu")[()]
+    times = {name: dataset(f, f"trials/{name}", path)[()] for name in ("t_start", "t_end")}
+    reference = _strings(f, "trials/reference", path)
+    lengths = {"trial": len(trial), **{k: len(v) for k, v in times.items()}}
+    lengths["reference"] = len(reference)
+    if len(set(lengths.values())) > 1:
+        raise InputError(path, f"trial datasets of unequal lengths {lengths}", "group /trials")
+    for name, values in times.items():
+        check_finite(values, path, f"/trials/{name}", limit=MAX_TIME_S)
+    return tuple(
+        Trial(int(k), float(a), float(b), r)
+        for k, a, b, r in zip(trial, times["t_start"], times["t_end"], reference, strict=True)
+    )
+
+
+def _strings(f: h5py.File, name: str, path: Path) -> tuple[str, ...]:
+    """An (N,) dataset of strings (fixed-length or variable), decoded as UTF-8."""
+    where = f"dataset /{name}"
+    obj = f.get(name)
+    if obj is None:
+        raise InputError(path, "missing", where)
+    if not isinstance(obj, h5py.Dataset) or h5py.check_string_dtype(obj.dtype) is None:
+        found = obj.dtype if isinstance(obj, h5py.Dataset) else "a group"
+        raise InputError(path, f"has dtype {found}, expected strings", where)
+    if obj.ndim != 1:
+        raise InputError(path, f"has shape {obj.shape}, expected (N,)", where)
+    out = []
+    for row, value in enumerate(obj[()]):
+        try:
+            out.append(value.decode() if isinstance(value, bytes) else str(value))
+        except UnicodeDecodeError:
+            raise InputError(path, "is not UTF-8 text", f"{where}, row {row}") from None
+    return tuple(out)
+
+
+def _history(f: h5py.File, path: Path) -> tuple[dict[str, Any], ...]:
+    entries = attr_json(f, "history", path, list)
+    if not all(isinstance(e, dict) for e in entries):
+        raise InputError(path, "entries must be JSON objects", "attribute history")
+    return tuple(entries)

@@ -42,13 +42,12 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any, Literal
 
-import h5py
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from wiggle.compute import compute_profile, file_sha256
 from wiggle.errors import InputError
-from wiggle.h5format import sniff_format
+from wiggle.h5format import attr_str, open_hdf5, sniff_format
 from wiggle.metrics import orientation_accuracy, orientation_error, size_accuracy, size_error
 from wiggle.params import Params
 from wiggle.profile import FORMAT as PROFILE_FORMAT
@@ -443,10 +442,11 @@ def _without_sources_of_profiles(paths: list[Path]) -> tuple[list[Path], list[st
     sources: dict[str, Path] = {}
     for p in paths:
         if p.is_file() and sniff_format(p) == PROFILE_FORMAT:
-            with h5py.File(p, "r") as f:
-                sha = f.attrs.get("source_sha256", "")
+            # the validated reader: a damaged attribute is one error line naming it
+            with open_hdf5(p) as f:
+                sha = attr_str(f, "source_sha256", path=p)
             if sha:
-                sources[sha.decode() if isinstance(sha, bytes) else str(sha)] = p
+                sources[sha] = p
     if not sources:
         return paths, []
     kept, warnings = [], []

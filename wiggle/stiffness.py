@@ -64,6 +64,8 @@ class StiffnessBatch:
         directions of ``axes`` in order.
     gains : (N, 3) principal stiffnesses gamma in N/m, in the order of ``axes`` (ascending).
     valid : (N,) False for warm-up samples (window not yet full: K = K_max I).
+    covariance : (N, 3, 3) the window covariance Sigma in m^2 (eq. 2) that gave ``K``;
+        zeros where not valid (no window).
     """
 
     stiffness: np.ndarray
@@ -71,6 +73,7 @@ class StiffnessBatch:
     frame: np.ndarray
     gains: np.ndarray
     valid: np.ndarray
+    covariance: np.ndarray
 
     @property
     def rotation(self) -> np.ndarray:
@@ -86,6 +89,7 @@ def empty_batch(n: int) -> StiffnessBatch:
         np.empty((n, 3, 3)),
         np.empty((n, 3)),
         np.empty(n, bool),
+        np.empty((n, 3, 3)),
     )
 
 
@@ -97,6 +101,7 @@ def batch_rows(batch: StiffnessBatch, lo: int, hi: int) -> StiffnessBatch:
         batch.frame[lo:hi],
         batch.gains[lo:hi],
         batch.valid[lo:hi],
+        batch.covariance[lo:hi],
     )
 
 
@@ -114,6 +119,7 @@ def fill_warm_up(
     out.gains[rows] = k_max
     out.axes[rows] = method.sigma_min_m
     out.valid[rows] = False
+    out.covariance[rows] = 0.0
 
 
 def stiffness_from_covariance(
@@ -139,7 +145,8 @@ def stiffness_from_covariance(
     if out is None:
         out = empty_batch(n)
     elif not all(
-        a.flags.c_contiguous for a in (out.stiffness, out.axes, out.frame, out.gains, out.valid)
+        a.flags.c_contiguous
+        for a in (out.stiffness, out.axes, out.frame, out.gains, out.valid, out.covariance)
     ):
         raise ValueError("out: arrays must be C-contiguous (see empty_batch)")
     work = np.empty((WORK_ROWS, min(n, CHUNK)))
@@ -151,6 +158,9 @@ def stiffness_from_covariance(
 
 #: Rows of the work buffer of :func:`stiffness_from_components`: the eigensolver's, then ours.
 WORK_ROWS = N_WORK_ROWS + 21
+
+#: The six components (xx, yy, zz, xy, xz, yz) in row-major 3x3 order.
+_SIGMA9 = [0, 3, 4, 3, 1, 5, 4, 5, 2]
 
 #: Components of K computed together: (rows of the row-major k9, rows i, rows j).
 _K_GROUPS = (
@@ -231,6 +241,7 @@ def stiffness_from_components(
     np.copyto(f[:, 1], v[:, 1])
     np.negative(v[:, 0], out=f[:, 2])
     out.frame.reshape(n, 9)[:] = k9.T
+    out.covariance.reshape(n, 9)[:] = c6[_SIGMA9].T
     if not valid.all():
         fill_warm_up(out, method, ~valid)
 
