@@ -6,6 +6,7 @@ import typer
 
 from wiggle import __version__
 from wiggle_cli import (
+    compose,
     compute,
     demo,
     export,
@@ -49,6 +50,7 @@ def _root(
 
 app.command("record")(record.record)
 app.command("compute")(compute.compute)
+app.command("compose")(compose.compose)
 app.command("score")(score.score)
 app.command("export")(export.export)
 app.command("inspect")(inspect.inspect)

@@ -7,7 +7,9 @@ grow with the session's length.
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,7 +25,7 @@ from wiggle.haptics import haptic_stiffness
 from wiggle.method import stiffness_batch
 from wiggle.output import atomic_output, check_output
 from wiggle.params import Params
-from wiggle.profile import ProfileInfo, ProfileWriter
+from wiggle.profile import Profile, ProfileInfo, ProfileWriter, read_profile
 from wiggle.provenance import file_sha256, operation
 from wiggle.session import FORMAT as SESSION_FORMAT
 from wiggle.session import Session, SessionReader, trials_from_events
@@ -288,3 +290,21 @@ def _compute(
         params=params,
         warnings=tuple(warnings),
     )
+
+
+def profile_of_session(
+    path: str | Path, params: Params | None = None
+) -> tuple[Profile, tuple[str, ...]]:
+    """A session's profile, computed in a temporary directory (removed afterwards), never
+    next to the user's files; with the session's own stored parameters unless ``params``.
+
+    Returns
+    -------
+    (profile, warnings): the profile names the session as its ``path``.
+    """
+    path = Path(path)
+    with tempfile.TemporaryDirectory(prefix="wiggle-") as tmp:
+        summary = compute_profile(path, Path(tmp) / "profile.h5", params)
+        profile = read_profile(summary.output)
+    # The temporary file is gone: errors must name the session.
+    return dataclasses.replace(profile, path=path), summary.warnings

@@ -50,6 +50,7 @@ from wiggle.h5format import (
     write_root_attrs,
 )
 from wiggle.limits import MAX_POSITION_M, MAX_STIFFNESS_N_PER_M, MAX_TIME_S
+from wiggle.output import atomic_output, check_output
 from wiggle.session import Trial, write_references
 
 FORMAT = "wiggle-profile"
@@ -342,3 +343,43 @@ def _history(f: h5py.File, path: Path) -> tuple[dict[str, Any], ...]:
     if not all(isinstance(e, dict) for e in entries):
         raise InputError(path, "entries must be JSON objects", "attribute history")
     return tuple(entries)
+
+
+def write_profile(
+    path: str | Path,
+    profile: Profile,
+    force: bool = False,
+    inputs: tuple[str | Path | None, ...] = (),
+) -> Path:
+    """Write a whole in-memory profile to ``path`` (temporary file, then renamed).
+
+    Refuses an existing ``path`` without ``force`` and a ``path`` that is one of ``inputs``.
+    """
+    path = check_output(Path(path), force, inputs=inputs)
+    with atomic_output(path, force) as tmp:
+        writer = ProfileWriter(
+            tmp,
+            profile.info,
+            orientation=profile.orientation is not None,
+            covariance=profile.covariance is not None,
+        )
+        try:
+            columns = {
+                "t": profile.t,
+                "position": profile.position,
+                "stiffness": profile.stiffness,
+                "axes": profile.axes,
+                "rotation": profile.rotation,
+                "valid": profile.valid,
+                "haptic_stiffness": profile.haptic_stiffness,
+            }
+            if profile.orientation is not None:
+                columns["orientation"] = profile.orientation
+            if profile.covariance is not None:
+                columns["covariance"] = profile.covariance
+            writer.append(**columns)
+            writer.finish(profile.trials, profile.references)
+        except BaseException:
+            writer.abort()
+            raise
+    return path

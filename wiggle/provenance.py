@@ -56,3 +56,24 @@ def operation(
         "software_version": __version__,
         "time": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
     }
+
+
+def source_session(source_file: str, source_sha256: str, beside: Path) -> Path | None:
+    """The session a profile was computed from, if it can be found *unchanged*: at its
+    stored path, or under its name beside the profile, with the stored SHA-256."""
+    from wiggle.errors import InputError
+    from wiggle.h5format import sniff_format
+    from wiggle.session import FORMAT as SESSION_FORMAT
+
+    if not source_file:
+        return None
+    for cand in dict.fromkeys([Path(source_file), beside.parent / Path(source_file).name]):
+        try:
+            if not cand.is_file() or sniff_format(cand) != SESSION_FORMAT:
+                continue
+            if source_sha256 and file_sha256(cand) != source_sha256:
+                continue
+        except (InputError, OSError):
+            continue
+        return cand
+    return None

@@ -31,11 +31,9 @@ trial, reference or field) for input that cannot be scored; nothing here prints.
 from __future__ import annotations
 
 import csv
-import dataclasses
 import io
 import json
 import math
-import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -45,13 +43,14 @@ from typing import Any, Literal
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from wiggle.compute import compute_profile, file_sha256
+from wiggle.compute import file_sha256, profile_of_session
 from wiggle.errors import InputError
 from wiggle.h5format import attr_str, open_hdf5, sniff_format
 from wiggle.metrics import orientation_accuracy, orientation_error, size_accuracy, size_error
 from wiggle.params import Params
 from wiggle.profile import FORMAT as PROFILE_FORMAT
 from wiggle.profile import Profile, read_profile
+from wiggle.provenance import source_session
 from wiggle.references import (
     ReferenceSet,
     check_demonstrable,
@@ -338,24 +337,15 @@ def participant_from_name(path: Path) -> str:
 
 def _source_session_participant(profile: Profile, path: Path) -> tuple[str, Path] | None:
     """The participant of the profile's source session, if that session can be found."""
-    src = profile.info.source_file
-    if not src:
+    cand = source_session(profile.info.source_file, profile.info.source_sha256, path)
+    if cand is None:
         return None
-    candidates = [Path(src), path.parent / Path(src).name]
-    for cand in dict.fromkeys(candidates):
-        try:
-            if not cand.is_file() or sniff_format(cand) != SESSION_FORMAT:
-                continue
-            # The hash makes sure it is the very session the profile was computed from.
-            if profile.info.source_sha256 and file_sha256(cand) != profile.info.source_sha256:
-                continue
-            with SessionReader(cand) as reader:
-                name = reader.info.participant
-        except (InputError, OSError):
-            continue
-        if name:
-            return name, cand
-    return None
+    try:
+        with SessionReader(cand) as reader:
+            name = reader.info.participant
+    except (InputError, OSError):
+        return None
+    return (name, cand) if name else None
 
 
 @dataclass(frozen=True)
@@ -409,18 +399,10 @@ def load_input(path: str | Path) -> LoadedInput:
         raise InputError(
             path, "has no trials (no trial ended with a press of button 1)", "group /events"
         )
-    with tempfile.TemporaryDirectory(prefix="wiggle-score-") as tmp:
-        summary = compute_profile(path, Path(tmp) / "profile.h5")
-        profile = read_profile(summary.output)
-    # The temporary file is gone: errors and scores must name the session.
-    profile = dataclasses.replace(profile, path=path)
+    profile, warnings = profile_of_session(path)
     if participant:
-        return LoadedInput(
-            path, "session", profile, participant, "session attribute", summary.warnings
-        )
-    return LoadedInput(
-        path, "session", profile, participant_from_name(path), "file stem", summary.warnings
-    )
+        return LoadedInput(path, "session", profile, participant, "session attribute", warnings)
+    return LoadedInput(path, "session", profile, participant_from_name(path), "file stem", warnings)
 
 
 def _check_by(by: Sequence[str], scores: Sequence[TrialScore], source: Path | None) -> None:

@@ -1,0 +1,78 @@
+"""A profile's derived columns from its covariance or from its stiffness: one rule for every
+operation that makes profile rows (compose, edit, refine).
+
+Both functions return the columns :class:`~wiggle.profile.ProfileWriter` takes besides
+``t``, ``position`` and ``orientation``: ``stiffness (N, 3, 3)`` N/m, ``axes (N, 3)`` m
+(descending), ``rotation (N, 4)`` quaternion (x, y, z, w) of the principal frame (columns in
+the order of ``axes``, det +1), ``valid (N,)``, ``haptic_stiffness (N, 3, 3)`` N/m and
+``covariance (N, 3, 3)`` m^2. Matrices row-major, base frame.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from wiggle.covariance import to_components
+from wiggle.haptics import haptic_stiffness
+from wiggle.params import Params
+from wiggle.rotations import quaternion_from_matrix
+from wiggle.stiffness import compliance_semi_axes, stiffness_from_covariance
+
+
+def columns_from_covariance(
+    covariance: np.ndarray, valid: np.ndarray, params: Params
+) -> dict[str, np.ndarray]:
+    """Eqs. 3-5 (and 6-8 for the haptic stiffness) on window covariances.
+
+    Parameters
+    ----------
+    covariance : (N, 3, 3) window covariances Sigma in m^2.
+    valid : (N,) rows that have a window; the others get ``K = K_max I`` (warm-up) and a
+        zero covariance.
+    params : the method's and the haptic parameters.
+    """
+    valid = np.asarray(valid, dtype=bool)
+    c6 = to_components(np.asarray(covariance, dtype=np.float64)).copy()
+    c6[~valid] = np.nan  # the kernel's mark of "no window"
+    batch = stiffness_from_covariance(c6, params.method)
+    return {
+        "stiffness": batch.stiffness,
+        "axes": batch.axes,
+        "rotation": batch.rotation,
+        "valid": batch.valid,
+        "haptic_stiffness": haptic_stiffness(batch.stiffness, params.method, params.haptic),
+        "covariance": batch.covariance,
+    }
+
+
+def columns_from_stiffness(
+    stiffness: np.ndarray, valid: np.ndarray, params: Params
+) -> dict[str, np.ndarray]:
+    """The columns of rows whose ``K`` was made directly (a blend, a smoothing).
+
+    The covariance stored for such a row is the one eq. 5 maps to ``K`` with the least
+    wiggle: ``Q diag(c^2) Q^T``, the compliance semi-axes ``c = gamma^-1(gamma)`` squared
+    (a K of eigenvalues inside ``[K_min, K_max]`` has exactly one such covariance within
+    ``[sigma_min^2, sigma_max^2]``). So ``columns_from_covariance`` of it gives ``K`` back.
+
+    Parameters
+    ----------
+    stiffness : (N, 3, 3) symmetric positive definite K in N/m.
+    valid : (N,) validity, carried as it is.
+    params : the method's and the haptic parameters.
+    """
+    k = np.asarray(stiffness, dtype=np.float64)
+    k = 0.5 * (k + np.swapaxes(k, -1, -2))
+    gains, frame = np.linalg.eigh(k)  # ascending stiffness = descending compliance
+    # det +1: a reflection of the last column leaves the ellipsoid as it is.
+    frame[..., :, 2] *= np.sign(np.linalg.det(frame))[..., None]
+    axes = compliance_semi_axes(gains, params.method)
+    covariance = (frame * (axes**2)[..., None, :]) @ np.swapaxes(frame, -1, -2)
+    return {
+        "stiffness": k,
+        "axes": axes,
+        "rotation": quaternion_from_matrix(frame),
+        "valid": np.asarray(valid, dtype=bool),
+        "haptic_stiffness": haptic_stiffness(k, params.method, params.haptic),
+        "covariance": covariance,
+    }
