@@ -9,6 +9,7 @@ from wiggle_cli import (
     compose,
     compute,
     demo,
+    edit,
     export,
     inspect,
     plot,
@@ -51,6 +52,7 @@ def _root(
 app.command("record")(record.record)
 app.command("compute")(compute.compute)
 app.command("compose")(compose.compose)
+app.command("edit", cls=edit.OrderedCommand)(edit.edit)
 app.command("score")(score.score)
 app.command("export")(export.export)
 app.command("inspect")(inspect.inspect)

@@ -64,7 +64,7 @@ def inspect(
             ht.add_row(
                 str(k),
                 str(entry.get("operation", "?")),
-                "\n".join(f"{key} = {value}" for key, value in args.items()) or "—",
+                "\n".join(_argument_lines(args)) or "—",
                 "\n".join(
                     f"{src.get('path', '?')} ({str(src.get('sha256', ''))[:12]})"
                     for src in sources
@@ -73,3 +73,17 @@ def inspect(
                 or "—",
             )
         out.print(ht)
+
+
+def _argument_lines(args: dict) -> list[str]:
+    """One line per argument; a list (an edit's operations) one line per item."""
+    import json
+
+    lines = []
+    for key, value in args.items():
+        if isinstance(value, list) and value and all(isinstance(v, dict) for v in value):
+            lines.append(f"{key}:")
+            lines += [f"  {json.dumps(v)}" for v in value]
+        else:
+            lines.append(f"{key} = {value}")
+    return lines
