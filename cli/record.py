@@ -16,6 +16,7 @@ from wiggle.output import check_output, output_lock
 from wiggle.params import load_params
 from wiggle.recorder import Recorder, RecordOptions, RecordSummary
 from wiggle.references import check_demonstrable, load_reference_set, shuffled
+from wiggle.refine import Prior
 from wiggle_cli.console import err, fail, out, progress_bar, warn
 from wiggle_cli.live_view import render_status
 
@@ -64,6 +65,11 @@ def record(
         "FILE.rrd (a recording). Needs the viewer extra.",
         show_default=False,
     ),
+    prior: Path | None = typer.Option(
+        None,
+        "--prior",
+        help="Refine this profile: feel and see it, overwrite it while holding button 2.",
+    ),
 ) -> None:
     """Record a wiggling session: live stiffness, force feedback, live view."""
     if units not in ("m", "mm"):
@@ -83,6 +89,7 @@ def record(
         force,
         live_view=True,
         viewer=viewer,
+        prior=prior,
     )
     print_summary(summary)
     if summary.device_lost:
@@ -104,6 +111,7 @@ def run_record(
     force: bool,
     live_view: bool,
     viewer: str | None = None,
+    prior: Path | None = None,
 ) -> RecordSummary:
     """Shared by ``record`` and ``demo``: build everything, run the loop, return its summary."""
     if realtime is False and source == "sim" and duration is None and references is None:
@@ -115,7 +123,7 @@ def run_record(
             param_hint="--fast",
         )
     replayed = Path(source[4:]) if source.startswith("csv:") else None
-    check_output(output, force, inputs=(replayed, trajectory, params, references))
+    check_output(output, force, inputs=(replayed, trajectory, params, references, prior))
     # Held while the session is written in place: another `record --force` of the same
     # file is refused instead of truncating the recording in progress.
     with output_lock(output):
@@ -149,7 +157,9 @@ def run_record(
             participant=participant,
             seed=-1 if seed is None else seed,
         )
-        recorder = Recorder(dev, p, output, refs, traj, options)
+        recorder = Recorder(
+            dev, p, output, refs, traj, options, prior=Prior.load(prior) if prior else None
+        )
         live_viewer = None
         if viewer is not None:
             try:

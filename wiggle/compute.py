@@ -27,6 +27,7 @@ from wiggle.output import atomic_output, check_output
 from wiggle.params import Params
 from wiggle.profile import Profile, ProfileInfo, ProfileWriter, read_profile
 from wiggle.provenance import file_sha256, operation
+from wiggle.refine import Prior, Refinement, overwrite_spans
 from wiggle.session import FORMAT as SESSION_FORMAT
 from wiggle.session import Session, SessionReader, trials_from_events
 
@@ -195,13 +196,22 @@ def _compute(
     if trajectory is not None:
         arguments["trajectory"] = str(trajectory.path)
         sources.append(provenance.source(trajectory.path))
+    refinement = _refinement(source, input_path, window / rate, params)
+    if refinement is not None:
+        prior = refinement.prior
+        arguments["prior"] = str(prior.path)
+        arguments["overwrite_spans_s"] = [
+            [a, b if math.isfinite(b) else None] for a, b in refinement.spans
+        ]
+        arguments["blend_s"] = window / rate
+        sources.append(provenance.source(prior.path, prior.sha256, prior.profile.info.history))
     info = ProfileInfo(
         source_file=str(input_path),
         source_sha256=sha256,
         rate_hz=rate,
         window_samples=window,
         params=params.to_dict(),
-        history=(operation("compute", arguments, sources),),
+        history=(operation("refine" if refinement else "compute", arguments, sources),),
     )
     dmin, dmax = np.full(3, np.inf), np.full(3, -np.inf)
     pmin, pmax = np.inf, -np.inf
@@ -239,22 +249,25 @@ def _compute(
                     extra["orientation"] = trajectory.orientation_at(t)
                 elif orientation_from == "session":
                     extra["orientation"] = s.ee_orientation[keep]
-                writer.append(
-                    **extra,
-                    t=t,
-                    position=position,
-                    stiffness=k,
-                    axes=batch.axes[keep],
-                    rotation=batch.rotation[keep],
-                    valid=valid,
-                    haptic_stiffness=haptic_stiffness(k, m, h),
-                    covariance=batch.covariance[keep],
-                )
+                columns = {
+                    "stiffness": k,
+                    "axes": batch.axes[keep],
+                    "rotation": batch.rotation[keep],
+                    "valid": valid,
+                    "haptic_stiffness": haptic_stiffness(k, m, h),
+                    "covariance": batch.covariance[keep],
+                }
+                gains = batch.gains[keep]
+                if refinement is not None:
+                    columns = refinement.apply(t, columns)
+                    k, valid = columns["stiffness"], columns["valid"]
+                    gains = np.linalg.eigvalsh(k)
+                writer.append(**extra, **columns, t=t, position=position)
                 if valid.any():
                     diag = np.diagonal(k[valid], axis1=1, axis2=2)
                     dmin = np.minimum(dmin, diag.min(axis=0))
                     dmax = np.maximum(dmax, diag.max(axis=0))
-                    g = batch.gains[keep][valid]
+                    g = gains[valid]
                     pmin, pmax = min(pmin, float(g.min())), max(pmax, float(g.max()))
                     n_valid += int(valid.sum())
                 if progress is not None:
@@ -308,3 +321,21 @@ def profile_of_session(
         profile = read_profile(summary.output)
     # The temporary file is gone: errors must name the session.
     return dataclasses.replace(profile, path=path), summary.warnings
+
+
+def _refinement(
+    source: Session | SessionReader, input_path: Path, ramp_s: float, params: Params
+) -> Refinement | None:
+    """The blend with the prior of a session recorded with ``record --prior``, else None.
+
+    The prior is looked for at its stored path, then under its name beside the session;
+    it must be the very file the session recorded (same SHA-256).
+    """
+    stored = source.info.prior
+    if not stored:
+        return None
+    path = Path(stored)
+    if not path.is_file() and (input_path.parent / path.name).is_file():
+        path = input_path.parent / path.name
+    prior = Prior.load(path, source.info.prior_sha256 or None)
+    return Refinement(prior, overwrite_spans(source.events), ramp_s, params)

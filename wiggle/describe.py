@@ -118,6 +118,11 @@ def _session(path: Path) -> Description:
             ("seed", f"{info.seed}" if info.seed >= 0 else "—"),
             ("complete", "yes" if info.complete else "no (not closed cleanly)"),
             *([("stop reason", info.stop_reason)] if info.stop_reason else []),
+            *(
+                [("prior", f"{info.prior} ({info.prior_sha256[:12]}…), refined by button 2")]
+                if info.prior
+                else []
+            ),
             ("live stiffness", "yes" if r.has("stiffness") else "no"),
             ("orientation", "yes" if r.has("ee_orientation") else "unknown (none recorded)"),
             ("events", f"{len(r.events)}"),

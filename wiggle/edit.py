@@ -28,13 +28,13 @@ from typing import Any
 import numpy as np
 
 from wiggle import provenance
-from wiggle.blend import blend, interpolate, low_pass, span_weight
+from wiggle.blend import blend, low_pass, span_weight
 from wiggle.compose import DEFAULT_TOLERANCE_M, load_demonstration
 from wiggle.errors import InputError
 from wiggle.output import check_output
 from wiggle.params import Params
 from wiggle.profile import Profile, read_profile, write_profile
-from wiggle.profile_columns import columns_from_covariance, columns_from_stiffness
+from wiggle.profile_columns import columns_at, columns_from_stiffness
 
 #: Largest time scale factor (and smallest, its inverse): beyond it a profile is no motion.
 MAX_TIME_SCALE = 1.0e6
@@ -197,8 +197,6 @@ def splice(profile: Profile, op: Splice) -> tuple[Profile, dict[str, Any]]:
     w = span_weight(t, op.t0, op.t1, ramp)
     rows = np.flatnonzero(w > 0)
     tr = t[rows]
-    # The other's rows at these times: where it has covariances, interpolated like compose
-    # interpolates them and mapped by eq. 5; else log-Euclidean between its K.
     frac = np.interp(tr, other.t, np.arange(len(other), dtype=np.float64))
     i0 = np.floor(frac).astype(np.int64)
     i1 = np.minimum(i0 + 1, len(other) - 1)
@@ -212,12 +210,7 @@ def splice(profile: Profile, op: Splice) -> tuple[Profile, dict[str, Any]]:
             f"its trajectory is {distance[k]:.4g} m from the edited profile's at t = "
             f"{tr[k]:.3f} s (tolerance {DEFAULT_TOLERANCE_M:g} m)",
         )
-    valid = other.valid[i0] & (other.valid[i1] | (frac == i0))
-    if other.covariance is not None:
-        sigma = (1 - a[:, :, None]) * other.covariance[i0] + a[:, :, None] * other.covariance[i1]
-        theirs = columns_from_covariance(sigma, valid, params)
-    else:
-        theirs = columns_from_stiffness(interpolate(other.t, other.stiffness, tr), valid, params)
+    theirs = columns_at(other, tr, params)
     theirs["valid"] = theirs["valid"] & profile.valid[rows]
     mid = w[rows] < 1.0
     if mid.any():

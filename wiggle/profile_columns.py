@@ -12,11 +12,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from wiggle.blend import interpolate
 from wiggle.covariance import to_components
 from wiggle.haptics import haptic_stiffness
 from wiggle.params import Params
+from wiggle.profile import Profile
 from wiggle.rotations import quaternion_from_matrix
-from wiggle.stiffness import compliance_semi_axes, stiffness_from_covariance
+from wiggle.stiffness import principal_from_stiffness, stiffness_from_covariance
 
 
 def columns_from_covariance(
@@ -63,10 +65,7 @@ def columns_from_stiffness(
     """
     k = np.asarray(stiffness, dtype=np.float64)
     k = 0.5 * (k + np.swapaxes(k, -1, -2))
-    gains, frame = np.linalg.eigh(k)  # ascending stiffness = descending compliance
-    # det +1: a reflection of the last column leaves the ellipsoid as it is.
-    frame[..., :, 2] *= np.sign(np.linalg.det(frame))[..., None]
-    axes = compliance_semi_axes(gains, params.method)
+    _gains, frame, axes = principal_from_stiffness(k, params.method)
     covariance = (frame * (axes**2)[..., None, :]) @ np.swapaxes(frame, -1, -2)
     return {
         "stiffness": k,
@@ -76,3 +75,29 @@ def columns_from_stiffness(
         "haptic_stiffness": haptic_stiffness(k, params.method, params.haptic),
         "covariance": covariance,
     }
+
+
+def columns_at(profile: Profile, t: np.ndarray, params: Params) -> dict[str, np.ndarray]:
+    """A profile's columns at other times ``t`` (s): its own rows where a time is one of its
+    row times, exactly; between rows ``K`` log-Euclidean interpolated
+    (:func:`wiggle.blend.interpolate`) and the rest derived from it; held beyond the ends.
+    Validity: both neighbouring rows valid.
+
+    The one rule for reading a profile at another time grid (``edit --splice``, a prior).
+    """
+    t = np.asarray(t, dtype=np.float64)
+    k = interpolate(profile.t, profile.stiffness, t)
+    frac = np.interp(t, profile.t, np.arange(len(profile), dtype=np.float64))
+    lo = np.floor(frac).astype(np.int64)
+    hi = np.minimum(lo + 1, len(profile) - 1)
+    valid = profile.valid[lo] & (profile.valid[hi] | (frac == lo))
+    columns = columns_from_stiffness(k, valid, params)
+    row = np.searchsorted(profile.t, t)
+    row = np.minimum(row, len(profile) - 1)
+    exact = profile.t[row] == t
+    if exact.any():
+        for name in ("stiffness", "axes", "rotation", "valid", "haptic_stiffness", "covariance"):
+            own = getattr(profile, name)
+            if own is not None:
+                columns[name][exact] = own[row[exact]]
+    return columns

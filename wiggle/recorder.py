@@ -34,7 +34,15 @@ from wiggle.method import LiveStiffness
 from wiggle.metrics import orientation_accuracy, orientation_error, size_accuracy
 from wiggle.params import Params
 from wiggle.references import ReferenceSet
+from wiggle.refine import (
+    BUTTON_OVERWRITE,
+    OVERWRITE_END,
+    OVERWRITE_START,
+    LiveRefinement,
+    Prior,
+)
 from wiggle.session import BUTTON_DONE, Samples, SessionInfo, SessionWriter
+from wiggle.stiffness import StiffnessSample, principal_from_stiffness
 
 
 @dataclass(frozen=True)
@@ -234,6 +242,8 @@ class Recorder:
     trajectory : the end-effector's trajectory, or None for a fixed point at ``ee_m``.
     options : see :class:`RecordOptions`.
     ee_m : (3,) fixed end-effector position, m, base frame.
+    prior : a profile to refine (:mod:`wiggle.refine`): felt and shown along the way,
+        overwritten while button 2 is held; None: every tick shows the new demonstration.
     """
 
     def __init__(
@@ -245,8 +255,10 @@ class Recorder:
         trajectory: Trajectory | None = None,
         options: RecordOptions | None = None,
         ee_m: np.ndarray | None = None,
+        prior: Prior | None = None,
     ) -> None:
         self.source = source
+        self.prior = prior
         self.params = params
         self.output = Path(output)
         self.references = references
@@ -303,6 +315,8 @@ class Recorder:
             participant=opts.participant,
             seed=opts.seed,
             device_info={},
+            prior="" if self.prior is None else str(self.prior.path.resolve()),
+            prior_sha256="" if self.prior is None else self.prior.sha256,
         )
         has_orientation = self.trajectory is not None and self.trajectory.orientation is not None
         self.source.start()
@@ -343,6 +357,8 @@ class Recorder:
         force = zero
         take_warnings = getattr(self.source, "take_warnings", None)
         n_warnings = 0
+        refining = None if self.prior is None else LiveRefinement(self.prior, window / rate)
+        overwriting = False
 
         def warning_event(w: Any, at: float) -> None:
             writer.add_event(at, "device_warning", trial, f"{w.name} (0x{w.code:04X}) x{w.count}")
@@ -399,6 +415,18 @@ class Recorder:
                 ee = self._ee_at(t)
                 marker = marker_from_device(ee, d, p.device)
                 live_k = live.push(ee - marker)
+                if refining is not None:
+                    # With a prior the operator feels and sees it, and the new demonstration
+                    # only while button 2 is held (blended over a window each way).
+                    pressed2 = bool(sample.buttons & BUTTON_OVERWRITE)
+                    if pressed2 != overwriting:
+                        writer.add_event(t, OVERWRITE_START if pressed2 else OVERWRITE_END, trial)
+                        overwriting = pressed2
+                    shown, w = refining.step(t, pressed2, live_k.stiffness)
+                    gains, frame, axes = principal_from_stiffness(shown, p.method)
+                    live_k = StiffnessSample(
+                        shown, axes, frame, gains, bool(live_k.valid) if w > 0 else True
+                    )
                 stiff = live_k.stiffness
                 if opts.feedback:
                     force = restoring_force(

@@ -17,7 +17,10 @@ Layout (HDF5; SI units, base frame REP-103, quaternions (x, y, z, w), matrices r
                                          trajectory gave one (format version 2)
     /events/t, /events/kind, /events/trial, /events/reference
                                          trial_start / trial_end; trials end on rising
-                                         edges of button 1
+                                         edges of button 1; device_warning;
+                                         overwrite_start / overwrite_end (button 2
+                                         held, with a prior: see wiggle.refine)
+    attrs prior, prior_sha256            the profile refined (record --prior), if any
     /references/      the reference set used, when there was one
 
 Sessions are written for crash safety: HDF5 ``libver="latest"`` with SWMR after every
@@ -219,6 +222,9 @@ class SessionInfo:
     software_version: str = ""
     #: Why the recording ended, as the recorder stored it ("" when not stored).
     stop_reason: str = ""
+    #: The prior profile refined by this recording (``record --prior``) and its SHA-256.
+    prior: str = ""
+    prior_sha256: str = ""
 
 
 @dataclass(frozen=True)
@@ -293,6 +299,8 @@ class SessionReader:
             created=_header(h, "created", str, path, ""),
             software_version=_header(h, "software_version", str, path, ""),
             stop_reason="recording ended by a failed write",
+            prior=_header(h, "prior", str, path, ""),
+            prior_sha256=_header(h, "prior_sha256", str, path, ""),
         )
         t, kind, trial, reference = raw.events
         check_finite(t, path, "raw log events")
@@ -342,6 +350,8 @@ class SessionReader:
             created=attr_str(f, "created"),
             software_version=attr_str(f, "software_version"),
             stop_reason=attr_str(f, "stop_reason"),
+            prior=attr_str(f, "prior"),
+            prior_sha256=attr_str(f, "prior_sha256"),
         )
         self.events = _read_events(f, path)
         self.references = _read_references(f, path)
@@ -529,6 +539,9 @@ class SessionWriter:
         f.attrs["seed"] = np.int64(info.seed)
         f.attrs["device_info"] = json.dumps(info.device_info)
         f.attrs["complete"] = False
+        if info.prior:
+            f.attrs["prior"] = info.prior
+            f.attrs["prior_sha256"] = info.prior_sha256
         g = f.create_group("samples")
         self._ds = {}
         for name, tail, dtype, units, _required in SAMPLE_FIELDS:
@@ -569,6 +582,8 @@ class SessionWriter:
                 "params": self._params,
                 "references": references,
                 "orientation": orientation,
+                "prior": info.prior,
+                "prior_sha256": info.prior_sha256,
             }
             self._raw = RawLogWriter(raw_log_path(self.path), header)
         f.swmr_mode = True
@@ -711,6 +726,8 @@ def _session_from_raw_log(raw: RawLog, path: Path, stop_reason: str) -> None:
         participant=h["participant"],
         seed=h["seed"],
         device_info=h["device_info"],
+        prior=h.get("prior", ""),
+        prior_sha256=h.get("prior_sha256", ""),
     )
     n = raw.columns["t"].shape[0]
     w = SessionWriter(

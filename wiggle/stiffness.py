@@ -287,3 +287,26 @@ def stiffness_sample(cov: tuple[float, ...] | None, method: MethodParams) -> Sti
     if a * (e * j - f * i) - b * (d * j - f * h) + c * (d * i - e * h) < 0:
         frame[:, 2] = -frame[:, 2]
     return StiffnessSample((frame * g) @ frame.T, np.array(axes), frame, g, True)
+
+
+def principal_from_stiffness(
+    stiffness: np.ndarray, method: MethodParams
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Principal stiffnesses, frame and compliance semi-axes of K made directly (a blend,
+    a smoothing), not from a window: eq. 4 read backwards, eq. 5 inverted.
+
+    Parameters
+    ----------
+    stiffness : (..., 3, 3) symmetric K in N/m.
+
+    Returns
+    -------
+    (gains, frame, axes): gains (..., 3) ascending N/m; frame (..., 3, 3) with the
+    eigenvectors as columns in that order, det +1; axes (..., 3) m, descending (the
+    compliance semi-axes ``gamma^-1(gains)``, clipped to ``[sigma_min, sigma_max]``).
+    """
+    k = np.asarray(stiffness, dtype=np.float64)
+    gains, frame = np.linalg.eigh(0.5 * (k + np.swapaxes(k, -1, -2)))
+    # det +1: reversing the last column leaves the ellipsoid as it is.
+    frame[..., :, 2] *= np.sign(np.linalg.det(frame))[..., None]
+    return gains, frame, compliance_semi_axes(gains, method)

@@ -36,6 +36,8 @@ accuracies, and moves the device like a person does:
   slowly varying random ellipsoid and never press.
 - **Skill.** The seed draws the person (:class:`OperatorSkill`): noise and tremor level,
   misalignment, adaptation rates, gain bias, how steady the elliptical stroke is.
+- **Button 2.** Held over the ``overwrite_spans`` given (``--source
+  sim:overwrite=T0:T1,...``): what an operator refining a prior does to record.
 - **Force.** The feedback force pushes the hand slightly: the hand is a spring of
   ``hand_stiffness_n_per_m``, so the device gives way by ``f / k_hand`` (the feedback is
   restoring and at most a few tens of N/m, well below the hand's stiffness: stable).
@@ -353,6 +355,8 @@ class SimulatedOperator:
         self._last_sample: DeviceSample | None = None
         self._seq = 0
         self.presses: list[Press] = []
+        #: [t0, t1) spans (s) over which the person holds button 2 ("record" over a prior).
+        self.overwrite_spans: tuple[tuple[float, float], ...] = ()
 
     @classmethod
     def from_params(
@@ -660,7 +664,8 @@ class SimulatedOperator:
                 self._pressed_key = task.key
                 self._press_until = t + p.press_duration_s
                 self.presses.append(Press(t, task.trial, reason))
-        return 1 if t < self._press_until - 1e-9 else 0
+        held = any(a <= t < b for a, b in self.overwrite_spans)
+        return (1 if t < self._press_until - 1e-9 else 0) | (2 if held else 0)
 
 
 def _same_task(

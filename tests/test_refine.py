@@ -1,0 +1,145 @@
+"""``wiggle record --prior``: the operator feels and sees the prior, overwrites it while
+holding button 2; ``compute`` gives the prior outside the spans, the new demonstration
+inside, blended log-Euclidean over one window at each border.
+
+The expected profile is built independently: the prior's rows, the profile of the same
+session computed *without* its prior (the kernel alone), and the blend with scipy's
+``logm``/``expm`` at weights written out by hand from the rule in :mod:`wiggle.refine`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+import scipy.linalg
+
+from wiggle.compute import compute_profile
+from wiggle.errors import InputError
+from wiggle.profile import read_profile
+from wiggle.refine import OverwriteBlend
+from wiggle.session import read_session
+
+WIGGLE = str(Path(sys.executable).parent / "wiggle")
+SPAN = (5.0, 12.0)
+RAMP = 1.0  # one window: 100 samples at 100 Hz
+
+
+def run(*args):
+    res = subprocess.run([WIGGLE, *map(str, args)], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    return res
+
+
+def log_euclidean(a, b, w):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # scipy's error estimate, ~1e-13
+        return scipy.linalg.expm(
+            (1 - w) * scipy.linalg.logm(a).real + w * scipy.linalg.logm(b).real
+        )
+
+
+@pytest.fixture(scope="module")
+def refined(tmp_path_factory):
+    d = tmp_path_factory.mktemp("refine")
+    run("record", "-o", d / "first.h5", "--fast", "--duration", "20", "--seed", "4")
+    run("compute", d / "first.h5", "-o", d / "prior.h5")
+    run(
+        "record", "-o", d / "second.h5", "--fast", "--duration", "20", "--seed", "5",
+        "--prior", d / "prior.h5", "--source", f"sim:overwrite={SPAN[0]}:{SPAN[1]}",
+    )  # fmt: skip
+    run("compute", d / "second.h5", "-o", d / "refined.h5")
+    # the new demonstration alone: the same session without its prior
+    shutil.copy(d / "second.h5", d / "alone.h5")
+    with h5py.File(d / "alone.h5", "r+") as f:
+        del f.attrs["prior"], f.attrs["prior_sha256"]
+    compute_profile(d / "alone.h5", d / "alone.profile.h5")
+    return d
+
+
+def test_the_blend_weight_by_hand():
+    b = OverwriteBlend(1.0)
+    ticks = [(0.5, False), (1.0, True), (1.5, True), (2.0, True), (2.9, True), (3.0, False),
+             (3.5, False), (3.9, False), (4.5, False)]  # fmt: skip
+    got = [b.step(t, inside) for t, inside in ticks]
+    want = [(0.0, False), (0.0, False), (0.5, False), (1.0, False), (1.0, False), (0.9, True),
+            (0.4, True), (0.0, False), (0.0, False)]  # fmt: skip
+    for (w, held), (w_want, held_want) in zip(got, want, strict=True):
+        assert w == pytest.approx(w_want, abs=1e-12) and held == held_want
+
+
+def test_the_session_stores_the_prior_and_the_spans(refined):
+    s = read_session(refined / "second.h5")
+    assert s.info.prior == str((refined / "prior.h5").resolve())
+    assert s.info.prior_sha256 == hashlib.sha256((refined / "prior.h5").read_bytes()).hexdigest()
+    spans = [(k, t) for k, t in zip(s.events.kind, s.events.t, strict=True) if "overwrite" in k]
+    assert spans == [("overwrite_start", SPAN[0]), ("overwrite_end", SPAN[1])]
+
+
+def test_compute_gives_the_prior_outside_the_new_inside_and_blends_at_the_borders(refined):
+    r = read_profile(refined / "refined.h5")
+    prior = read_profile(refined / "prior.h5")
+    new = read_profile(refined / "alone.profile.h5")
+    t = r.t
+    np.testing.assert_array_equal(t, prior.t)  # the same 100 Hz ticks
+    before = t < SPAN[0]
+    inside = (t >= SPAN[0] + RAMP) & (t < SPAN[1])
+    after = t >= SPAN[1] + RAMP
+    np.testing.assert_allclose(
+        r.stiffness[before | after], prior.stiffness[before | after], atol=1e-9
+    )
+    np.testing.assert_allclose(r.stiffness[inside], new.stiffness[inside], atol=1e-9)
+    last_in = int(np.flatnonzero(t < SPAN[1])[-1])
+    for i in np.flatnonzero((t >= SPAN[0]) & (t < SPAN[0] + RAMP))[::9]:
+        want = log_euclidean(prior.stiffness[i], new.stiffness[i], (t[i] - SPAN[0]) / RAMP)
+        np.testing.assert_allclose(r.stiffness[i], want, rtol=1e-8, atol=1e-7)
+    for i in np.flatnonzero((t >= SPAN[1]) & (t < t[last_in] + RAMP))[::9]:
+        w = 1.0 - (t[i] - t[last_in]) / RAMP  # falling from 1, new K held at the last row in
+        want = log_euclidean(prior.stiffness[i], new.stiffness[last_in], w)
+        np.testing.assert_allclose(r.stiffness[i], want, rtol=1e-8, atol=1e-7)
+    # no step at the borders: each row-to-row change is a small part of the jump
+    border = (t >= SPAN[0] - 0.1) & (t <= SPAN[0] + RAMP + 0.1) | (t >= SPAN[1] - 0.1) & (
+        t <= SPAN[1] + RAMP + 0.1
+    )
+    jump = np.abs(prior.stiffness - new.stiffness)[border].max()
+    step = np.abs(np.diff(r.stiffness, axis=0))[border[1:]].max()
+    assert step < 0.1 * jump, (step, jump)
+
+
+def test_the_operator_felt_what_compute_gives(refined):
+    """The live K stored in the session (what was shown and felt) is compute's K."""
+    s = read_session(refined / "second.h5")
+    r = read_profile(refined / "refined.h5")
+    np.testing.assert_allclose(s.samples.stiffness[100:], r.stiffness[100:], atol=1e-6)
+
+
+def test_history_names_the_session_and_the_prior(refined):
+    with h5py.File(refined / "refined.h5") as f:
+        (entry,) = json.loads(f.attrs["history"])
+    assert entry["operation"] == "refine"
+    assert entry["arguments"]["overwrite_spans_s"] == [list(SPAN)]
+    paths = [s["path"] for s in entry["sources"]]
+    assert paths == [str(refined / "second.h5"), str((refined / "prior.h5").resolve())]
+    assert entry["sources"][1]["history"][0]["operation"] == "compute"
+
+
+def test_a_changed_prior_is_refused(refined, tmp_path):
+    d = tmp_path
+    shutil.copy(refined / "second.h5", d / "second.h5")
+    shutil.copy(refined / "prior.h5", d / "prior.h5")
+    with h5py.File(d / "second.h5", "r+") as f:
+        f.attrs["prior"] = str(d / "prior.h5")
+    compute_profile(d / "second.h5", d / "ok.h5")  # the same bytes: fine
+    with h5py.File(d / "prior.h5", "r+") as f:
+        f.attrs["created"] = "another day"
+    with pytest.raises(InputError, match="prior profile has changed"):
+        compute_profile(d / "second.h5", d / "bad.h5")
+    assert not (d / "bad.h5").exists()

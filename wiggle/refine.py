@@ -1,0 +1,242 @@
+"""Refine an earlier profile: ``wiggle record --prior PROFILE``.
+
+Section III-B of the paper: "when a fixed stiffness is set (e.g. from earlier
+demonstrations), it also allows users to feel and improve upon the earlier commanded
+stiffness." While recording with a prior, the operator feels and sees the prior's K along
+the trajectory, and overwrites it only while holding button 2 ("record", bit 1 of the
+buttons). The session stores the prior's path and SHA-256 (attributes ``prior``,
+``prior_sha256``) and each overwrite span as the events ``overwrite_start`` (the first
+tick the button is held) and ``overwrite_end`` (the first tick it is released).
+
+The blend, the same in the live loop and in ``compute`` (:class:`OverwriteBlend`, one tick
+or row at a time): ``K = expm((1 - w) logm K_prior + w logm K_new)`` with the weight ``w``
+of the new demonstration
+
+- rising from 0 to 1 over one window ``T`` after the press (the window fills with the new
+  wiggle: at ``t_s + T`` it holds nothing else), and
+- after the release, falling from its last value to 0 over one window, with ``K_new`` held
+  at its value on the last tick inside the span (later windows hold samples of no
+  demonstration).
+
+So ``K`` has no step at either border. Outside spans and their ramps ``K`` is the prior's.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from wiggle.blend import blend
+from wiggle.errors import InputError
+from wiggle.params import Params
+from wiggle.profile import Profile, read_profile
+from wiggle.profile_columns import columns_at, columns_from_stiffness
+from wiggle.provenance import file_sha256
+from wiggle.session import Events
+from wiggle.spd import expm_sym, logm_spd
+
+#: bit 1: button 2 held = overwrite the prior ("record")
+BUTTON_OVERWRITE = 2
+OVERWRITE_START, OVERWRITE_END = "overwrite_start", "overwrite_end"
+_DERIVED = ("stiffness", "axes", "rotation", "valid", "haptic_stiffness", "covariance")
+
+
+@dataclass(frozen=True)
+class Prior:
+    """A prior profile, ready to be read at any time (live: one tick; compute: rows)."""
+
+    path: Path
+    sha256: str
+    profile: Profile
+    params: Params
+    _logs: np.ndarray  # (N, 3, 3) logm K of its rows, for the live interpolation
+
+    @classmethod
+    def load(cls, path: str | Path, sha256: str | None = None) -> Prior:
+        """Read the prior; with ``sha256`` (what a session stored), refuse a changed file.
+
+        Raises
+        ------
+        InputError
+            for an unreadable profile, or one whose SHA-256 is not ``sha256``.
+        """
+        path = Path(path)
+        if sha256 is not None:
+            if not path.is_file():
+                raise InputError(
+                    path, "the session's prior profile is not found", "attribute prior"
+                )
+            actual = file_sha256(path)
+            if actual != sha256:
+                raise InputError(
+                    path,
+                    f"the session's prior profile has changed (SHA-256 {actual[:12]}…, the "
+                    f"session recorded {sha256[:12]}…)",
+                    "attribute prior_sha256",
+                )
+        profile = read_profile(path)
+        if len(profile) < 1:
+            raise InputError(path, "prior profile has no rows")
+        params = Params.from_dict(profile.info.params, f"{path} (stored)", path)
+        return cls(path, sha256 or file_sha256(path), profile, params, logm_spd(profile.stiffness))
+
+    def stiffness_at(self, t: float) -> np.ndarray:
+        """(3, 3) K in N/m at time ``t`` (s): log-Euclidean between rows, held at the ends;
+        a row's own K at its time exactly (what :func:`columns_at` gives too)."""
+        tk = self.profile.t
+        i = int(np.searchsorted(tk, t))
+        if i < len(tk) and tk[i] == t:
+            return self.profile.stiffness[i]
+        if i <= 0:
+            return self.profile.stiffness[0]
+        if i >= len(tk):
+            return self.profile.stiffness[-1]
+        w = (t - tk[i - 1]) / (tk[i] - tk[i - 1])
+        return expm_sym((1.0 - w) * self._logs[i - 1] + w * self._logs[i])
+
+    def columns_at(self, t: np.ndarray) -> dict[str, np.ndarray]:
+        """The prior's columns at times ``t`` (see :func:`wiggle.profile_columns.columns_at`)."""
+        return columns_at(self.profile, t, self.params)
+
+
+class OverwriteBlend:
+    """The weight of the new demonstration, tick by tick (see the module docstring).
+
+    Parameters
+    ----------
+    ramp_s : the blend's length, s: one window.
+    """
+
+    def __init__(self, ramp_s: float) -> None:
+        self.ramp_s = float(ramp_s)
+        self._start: float | None = None  # press time of the span we are in
+        self._w0 = 0.0  # weight left over from the previous span at the press
+        self._w = 0.0
+        self._t_in: float | None = None  # the last tick inside a span
+        self._w_in = 0.0
+
+    def step(self, t: float, inside: bool) -> tuple[float, bool]:
+        """(w, held) at tick ``t``: ``held`` means the new K is the one of the last tick
+        inside the span (the caller keeps it), not this tick's."""
+        if inside:
+            if self._start is None:
+                self._start, self._w0 = t, self._w
+            w = 1.0 if self.ramp_s <= 0 else min(1.0, self._w0 + (t - self._start) / self.ramp_s)
+            self._t_in, self._w_in, self._w = t, w, w
+            return w, False
+        self._start = None
+        if self._t_in is None or self.ramp_s <= 0:
+            self._w = 0.0
+            return 0.0, False
+        self._w = self._w_in * max(0.0, 1.0 - (t - self._t_in) / self.ramp_s)
+        return self._w, self._w > 0.0
+
+
+def overwrite_spans(events: Events) -> list[tuple[float, float]]:
+    """[t_press, t_release) spans from a session's overwrite events; a span still open at
+    the end of the recording ends at +inf."""
+    spans: list[tuple[float, float]] = []
+    start = None
+    for t, kind in zip(events.t, events.kind, strict=True):
+        if kind == OVERWRITE_START and start is None:
+            start = float(t)
+        elif kind == OVERWRITE_END and start is not None:
+            spans.append((start, float(t)))
+            start = None
+    if start is not None:
+        spans.append((start, math.inf))
+    return spans
+
+
+class Refinement:
+    """``compute`` of a session recorded with a prior: rows in order, chunk by chunk.
+
+    Parameters
+    ----------
+    prior : the prior (checked against the session's stored SHA-256).
+    spans : the overwrite spans.
+    ramp_s : one window, s.
+    params : the session's parameters (for the derived columns of blended rows).
+    """
+
+    def __init__(
+        self, prior: Prior, spans: list[tuple[float, float]], ramp_s: float, params: Params
+    ) -> None:
+        self.prior, self.spans, self.params = prior, spans, params
+        self._blend = OverwriteBlend(ramp_s)
+        self._held: dict[str, np.ndarray] | None = None  # the new columns of the last inside row
+
+    def inside(self, t: np.ndarray) -> np.ndarray:
+        """(N,) whether each time lies in an overwrite span."""
+        out = np.zeros(len(t), dtype=bool)
+        for a, b in self.spans:
+            out |= (t >= a) & (t < b)
+        return out
+
+    def apply(self, t: np.ndarray, new: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """The profile's columns for rows at times ``t`` (in order, after the previous
+        call's), from the new demonstration's columns ``new`` (the kernel's)."""
+        n = len(t)
+        inside = self.inside(t)
+        w = np.empty(n)
+        take = np.arange(n)  # the row of ``new`` each row's new K comes from
+        from_before = np.zeros(n, dtype=bool)  # held from a row of an earlier chunk
+        last = -1
+        for i in range(n):  # scalars only: the very rule the live loop runs
+            w[i], held = self._blend.step(float(t[i]), bool(inside[i]))
+            if inside[i]:
+                last = i
+            elif held:
+                if last >= 0:
+                    take[i] = last
+                else:
+                    from_before[i] = True
+        source = {name: np.asarray(new[name])[take] for name in _DERIVED}
+        if from_before.any() and self._held is not None:
+            for name in _DERIVED:
+                source[name][from_before] = self._held[name]
+        if last >= 0:
+            self._held = {name: np.array(new[name][last], copy=True) for name in _DERIVED}
+        out = self.prior.columns_at(t)
+        full = w >= 1.0
+        for name in _DERIVED:
+            out[name][full] = source[name][full]
+        mid = (w > 0.0) & (w < 1.0)
+        if mid.any():
+            k = blend(out["stiffness"][mid], source["stiffness"][mid], w[mid])
+            valid = out["valid"][mid] & source["valid"][mid]
+            blended = columns_from_stiffness(k, valid, self.params)
+            for name in _DERIVED:
+                out[name][mid] = blended[name]
+        return out
+
+
+class LiveRefinement:
+    """The live loop's side of the blend: the K the operator sees and feels, tick by tick.
+
+    Parameters
+    ----------
+    prior : the prior.
+    ramp_s : one window, s.
+    """
+
+    def __init__(self, prior: Prior, ramp_s: float) -> None:
+        self.prior = prior
+        self._blend = OverwriteBlend(ramp_s)
+        self._k_held: np.ndarray | None = None
+
+    def step(self, t: float, button_held: bool, k_new: np.ndarray) -> tuple[np.ndarray, float]:
+        """(K in N/m shown and felt at tick ``t``, the new demonstration's weight)."""
+        w, held = self._blend.step(t, button_held)
+        if button_held:
+            self._k_held = np.array(k_new, copy=True)
+        k_prior = self.prior.stiffness_at(t)
+        if w <= 0.0:
+            return k_prior, w
+        src = self._k_held if held and self._k_held is not None else k_new
+        if w >= 1.0:
+            return np.array(src, copy=True), w
+        return blend(k_prior[None], src[None], np.array([w]))[0], w
