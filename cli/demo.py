@@ -7,10 +7,12 @@ from pathlib import Path
 
 import typer
 
+from wiggle.compose import compose_files
 from wiggle.compute import compute_profile
 from wiggle.export import ExportOptions, export_profile
 from wiggle.output import atomic_output, check_output
 from wiggle.references import (
+    ReferenceSet,
     across_conditions,
     dump_reference_set,
     first_repetitions,
@@ -26,7 +28,41 @@ from wiggle_cli.score import condition_table
 STUDY_PARAMS = "study-icar2021"
 STUDY_REFERENCES = "icar2021"
 EXPORTED = "profile-principal-1khz.csv"
-OUTPUTS = ("references.toml", "session.h5", "profile.h5", EXPORTED, EXPORTED + ".meta.json")
+COMPOSED = "composed-xz.profile.h5"
+OUTPUTS = (
+    "references.toml",
+    "session.h5",
+    "profile.h5",
+    EXPORTED,
+    EXPORTED + ".meta.json",
+    "composition-references.toml",
+    "demo-x.h5",
+    "demo-z.h5",
+    COMPOSED,
+)
+#: The composition's references (m; sigma_min of the study parameters is 0.08 m): a 1-DoF
+#: cigar along x, one along z, and the 2-DoF disc in the x-z plane they compose to (its
+#: frame turns y onto z: the quaternion of +90 degrees about x, (x, y, z, w)).
+COMPOSITION_REFERENCES = """\
+name = "composition"
+[[reference]]
+id = "x-1dof"
+axes = [0.25, 0.08, 0.08]
+plane = "horizontal"
+angle_deg = 0.0
+dof = 1
+[[reference]]
+id = "z-1dof"
+axes = [0.25, 0.08, 0.08]
+plane = "vertical"
+angle_deg = 90.0
+dof = 1
+[[reference]]
+id = "xz-2dof"
+axes = [0.25, 0.25, 0.08]
+rotation = [0.7071067811865476, 0.0, 0.0, 0.7071067811865476]
+dof = 2
+"""
 
 
 def demo(
@@ -42,7 +78,8 @@ def demo(
         show_default=False,
     ),
 ) -> None:
-    """Run a short simulated user study: record, compute, score, export."""
+    """Run a short simulated user study: record, compute, score, export; then compose a
+    2-DoF profile from two 1-DoF demonstrations and score it."""
     if directory.exists() and not directory.is_dir():
         fail(f"{directory}: exists and is not a directory")
     directory.mkdir(parents=True, exist_ok=True)
@@ -89,3 +126,40 @@ def demo(
         out.print("exporting with --clamp: clamped and rate-limited until the checks pass")
     result = export_profile(profile, exported, replace(options, clamp=not check.ok), force=force)
     print_export_result(result, check_only=False)
+    _composition(directory, seed, force)
+
+
+def _composition(directory: Path, seed: int, force: bool) -> None:
+    """Step 5: two 1-DoF demonstrations (x, z) composed into one 2-DoF profile, scored."""
+    refs_path = directory / "composition-references.toml"
+    with atomic_output(refs_path, force) as tmp:
+        tmp.write_text(COMPOSITION_REFERENCES)
+    refs = load_reference_set(refs_path)
+    by_id = refs.by_id()
+    sessions = []
+    for k, axis in enumerate(("x", "z")):
+        one = refs_path.with_name(f".{axis}.references.toml")
+        # Each demonstration is shown its own 1-DoF reference, twice: the person keeps
+        # wiggling through the second, so both sessions span the composed trial.
+        twice = tuple(replace(by_id[f"{axis}-1dof"], id=f"{axis}-1dof-r{r}") for r in (1, 2))
+        one.write_text(dump_reference_set(ReferenceSet(twice, axis)))
+        session = directory / f"demo-{axis}.h5"
+        heading(f"5.{k + 1} record a 1-DoF demonstration along {axis} → {session}")
+        try:
+            summary = run_record(
+                session, "sim", STUDY_PARAMS, one, seed + 1 + k, None, f"sim-{seed}",
+                None, True, False, "m", force, live_view=False,
+            )  # fmt: skip
+        finally:
+            one.unlink(missing_ok=True)
+        print_summary(summary)
+        sessions.append(session)
+    composed = directory / COMPOSED
+    heading(f"5.3 compose them in compliance space (covariances add) → {composed}")
+    result = compose_files(sessions, composed, references=refs, reference_id="xz-2dof", force=force)
+    out.print(
+        f"{composed}: {result.rows} rows, {result.t_start:.2f} – {result.t_end:.2f} s",
+        highlight=False,
+    )
+    heading("5.4 score the composition against the 2-DoF reference it was meant to make")
+    out.print(condition_table(score_files([composed])))

@@ -205,6 +205,23 @@ def test_demo_runs_the_whole_pipeline(tmp_path):
     assert rows.shape[1] == 14
     np.testing.assert_allclose(np.diff(rows[:, 0]), 0.001, atol=1e-9)  # 1 kHz
     assert "margin" in res.stdout
+    # 5: a 1-DoF x and a 1-DoF z demonstration composed into a 2-DoF profile, scored
+    from wiggle.profile import read_profile
+
+    d = tmp_path / "demo"
+    composed = read_profile(d / "composed-xz.profile.h5")
+    x, z = read_session(d / "demo-x.h5"), read_session(d / "demo-z.h5")
+    n = len(composed)
+    assert n == min(len(x), len(z))
+    window = composed.info.window_samples
+    for i in (window - 1, n // 2, n - 1):
+        sigma = sum(
+            np.cov((s.samples.ee - s.samples.marker)[i - window + 1 : i + 1].T, bias=True)
+            for s in (x, z)
+        )
+        np.testing.assert_allclose(composed.covariance[i], sigma, rtol=1e-9, atol=1e-14)
+    assert [tr.reference for tr in composed.trials] == ["xz-2dof"]
+    assert "5.4 score the composition" in res.stdout and "2 DoF" in res.stdout.split("5.4")[1]
 
 
 def test_fast_sim_without_an_end_is_a_usage_error(tmp_path):
