@@ -39,7 +39,27 @@ _CHUNK = 1 << 15
 
 
 def _shepperd(m: np.ndarray) -> np.ndarray:
-    m00, m11, m22 = m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]
+    return shepperd_components(
+        m[:, 0, 0], m[:, 1, 1], m[:, 2, 2], m[:, 0, 1], m[:, 1, 0], m[:, 0, 2], m[:, 2, 0],
+        m[:, 1, 2], m[:, 2, 1],
+    ).T  # fmt: skip
+
+
+def shepperd_components(
+    m00: np.ndarray,
+    m11: np.ndarray,
+    m22: np.ndarray,
+    m01: np.ndarray,
+    m10: np.ndarray,
+    m02: np.ndarray,
+    m20: np.ndarray,
+    m12: np.ndarray,
+    m21: np.ndarray,
+) -> np.ndarray:
+    """Shepperd's method on the entries of N rotation matrices, each an (N,) array (any
+    strides: the batch kernel passes rows of its component-major buffer). Returns (4, N)
+    quaternions (x, y, z, w), w >= 0, component-major; the same operations in the same
+    order as :func:`quaternion_from_matrix`, so the same bits."""
     tr = m00 + m11 + m22
     # 4 * (x^2, y^2, z^2, w^2)
     cand = np.stack([1.0 + 2.0 * m00 - tr, 1.0 + 2.0 * m11 - tr, 1.0 + 2.0 * m22 - tr, 1.0 + tr])
@@ -47,8 +67,8 @@ def _shepperd(m: np.ndarray) -> np.ndarray:
     top = np.take_along_axis(cand, pivot[None], axis=0)[0]
     half = 0.5 / np.sqrt(top)  # 1 / (4 * the pivot component), the pivot >= 1/2
     # Sums and differences of the off-diagonal pairs: 4xy = m01 + m10, 4wx = m21 - m12, ...
-    s01, s02, s12 = m[:, 0, 1] + m[:, 1, 0], m[:, 0, 2] + m[:, 2, 0], m[:, 1, 2] + m[:, 2, 1]
-    d21, d02, d10 = m[:, 2, 1] - m[:, 1, 2], m[:, 0, 2] - m[:, 2, 0], m[:, 1, 0] - m[:, 0, 1]
+    s01, s02, s12 = m01 + m10, m02 + m20, m12 + m21
+    d21, d02, d10 = m21 - m12, m02 - m20, m10 - m01
     # Row k: 4 * q_k * (x, y, z, w) for pivot k.
     table = np.stack(
         [
@@ -61,7 +81,7 @@ def _shepperd(m: np.ndarray) -> np.ndarray:
     q = np.take_along_axis(table, pivot[None, None, :], axis=0)[0] * half  # (4, N)
     q /= np.sqrt((q * q).sum(axis=0))
     q *= np.where(q[3] < 0.0, -1.0, 1.0)
-    return q.T
+    return q
 
 
 def continuous_quaternions(q: np.ndarray) -> np.ndarray:

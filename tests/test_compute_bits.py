@@ -1,0 +1,56 @@
+"""``compute``'s outputs, bit for bit, against files saved from the code before issue 17
+(the fused kernel: quaternions and haptic stiffness in its pass, the hash read in a thread,
+fewer passes). The maths did not change, so neither may one bit.
+
+``tests/data/compute_before_issue17.npz`` holds, for ``profiles/examples/fig3.csv`` and for
+the seeded session :func:`random_session` writes, every column of the profile ``compute``
+wrote at commit 340bc83 (issue 16 done, issue 17 not started).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import FIG3_CSV
+
+from wiggle.compute import compute_profile
+from wiggle.params import Params
+from wiggle.profile import read_profile
+from wiggle.session import Samples, SessionInfo, SessionWriter
+
+SAVED = Path(__file__).parent / "data" / "compute_before_issue17.npz"
+COLUMNS = (
+    "t", "position", "stiffness", "axes", "rotation", "valid", "haptic_stiffness",
+    "covariance", "orientation",
+)  # fmt: skip
+
+
+def random_session(path: Path) -> Path:
+    """The seeded session the saved file was computed from (with an orientation)."""
+    rng = np.random.default_rng(17)
+    n = 2500
+    t = np.arange(n) / 100.0
+    ee = np.column_stack([0.4 + 0.1 * np.sin(t), 0.05 * t, np.full(n, 0.3)])
+    p = rng.normal(scale=[0.15, 0.05, 0.1], size=(n, 3)) * (1 + np.sin(0.3 * t))[:, None]
+    q = np.column_stack([np.zeros(n), np.zeros(n), np.sin(0.1 * t), np.cos(0.1 * t)])
+    with SessionWriter(path, SessionInfo(rate_hz=100.0), Params(), orientation=True) as w:
+        w.append(Samples(t=t, marker=ee - p, ee=ee, ee_orientation=q))
+    return path
+
+
+@pytest.mark.parametrize("name", ["fig3", "random"])
+@pytest.mark.parametrize("chunk", [None, 300])
+def test_compute_is_bit_for_bit_what_it_was(tmp_path, name, chunk):
+    saved = np.load(SAVED)
+    src = FIG3_CSV if name == "fig3" else random_session(tmp_path / "s.h5")
+    kwargs = {} if chunk is None else {"chunk_samples": chunk}
+    compute_profile(src, tmp_path / "p.h5", **kwargs)
+    p = read_profile(tmp_path / "p.h5")
+    for col in COLUMNS:
+        key = f"{name}/{col}"
+        if key not in saved:
+            assert getattr(p, col) is None, col
+            continue
+        np.testing.assert_array_equal(getattr(p, col), saved[key], err_msg=col)
