@@ -11,6 +11,10 @@ Measured in one run, on the same random session (100 Hz, L = 100):
 - kernel: ``wiggle.method.stiffness_batch`` (windowed covariance -> K, axes, frames), with
   its default threads (one per CPU, here 2) and, as "kernel, 1 thread", on one;
 - end to end: ``wiggle.compute.compute_profile`` (read session .h5, compute, write profile .h5);
+- I/O floor: what ``compute`` cannot avoid, on the same files: read ``t``, ``marker`` and
+  ``ee`` of the session with h5py, chunk by chunk as ``compute`` does, and write arrays of
+  the profile's size (every dataset, same dtypes and chunking) into a fresh HDF5 file;
+  end to end is printed as a multiple of it;
 - streaming: ``wiggle.method.LiveStiffness.push``, per sample (the live loop's cost);
 - memory: ``wiggle compute`` in a fresh process on a ``--rss-samples`` session (default
   1e7), its peak RSS (``VmHWM`` of the child), beside the same process importing the
@@ -33,9 +37,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from wiggle.compute import compute_profile
+from wiggle.compute import CHUNK_SAMPLES, compute_profile
 from wiggle.method import LiveStiffness, default_threads, stiffness_batch
 from wiggle.params import Params
+from wiggle.profile import DEFAULT_CHUNK_ROWS as PROFILE_CHUNK_ROWS
 from wiggle.session import Samples, Session, SessionInfo, write_session
 from wiggle.stiffness import compliance_semi_axes, stiffness_gain
 
@@ -150,7 +155,21 @@ def main() -> None:
         )
         write_session(src, session, params)
         out = Path(tmp) / "bench-profile.h5"
-        t_e2e = median_time(lambda: compute_profile(src, out, force=True), args.repeat)
+
+        def end_to_end() -> None:
+            out.unlink(missing_ok=True)  # freeing the old file's blocks is not compute's work
+            compute_profile(src, out)
+
+        def floor() -> None:
+            out.unlink(missing_ok=True)
+            io_floor(src, out, n)
+
+        # Interleaved, so that both see the same state of the (shared, noisy) machine.
+        t_e2e_runs, t_floor_runs = [], []
+        for _ in range(args.repeat):
+            t_floor_runs.append(median_time(floor, 1))
+            t_e2e_runs.append(median_time(end_to_end, 1))
+        t_e2e, t_floor = statistics.median(t_e2e_runs), statistics.median(t_floor_runs)
 
     us = 1e6
     print(
@@ -163,16 +182,55 @@ def main() -> None:
         (f"kernel ({default_threads(n)} threads)", t_kernel, t_kernel / n),
         ("kernel, 1 thread", t_kernel1, t_kernel1 / n),
         ("end to end (compute_profile)", t_e2e, t_e2e / n),
+        ("I/O floor (h5py read + write)", t_floor, t_floor / n),
     ]
     for name, total, per in rows:
         print(
             f"{name:34s}{total:10.3f}{per * us:12.3f}{t_naive_per / per:10.1f}{(t_base / n) / per:10.2f}"
         )
     print(f"{'streaming (LiveStiffness.push)':34s}{'':10s}{t_stream_per * us:12.3f}")
+    print(
+        f"end to end = {t_e2e / t_floor:.2f} x the I/O floor "
+        f"(medians of {args.repeat} interleaved runs; goal <= 2.5 x); kernel with quaternions "
+        f"{t_kernel / n * 1e9:.0f} ns/sample ({default_threads(n)} threads), "
+        f"{t_kernel1 / n * 1e9:.0f} ns/sample (1 thread)"
+    )
     print(f"naive total is extrapolated from {args.naive_samples} samples")
     print(f"streaming: median of {m_stream} pushes")
     if args.rss_samples:
         rss(args.rss_samples, params)
+
+
+def io_floor(src: Path, out: Path, n: int, chunk: int = CHUNK_SAMPLES) -> None:
+    """Read what compute reads, write what it writes, and nothing else (see the docstring)."""
+    import h5py
+
+    with h5py.File(src, "r") as f, h5py.File(out, "w") as g:
+        columns = [("t", ()), ("position", (3,)), ("stiffness", (3, 3)), ("axes", (3,))]
+        columns += [("rotation", (4,)), ("valid", ()), ("haptic_stiffness", (3, 3))]
+        columns += [("covariance", (3, 3))]
+        ds = {
+            name: g.create_dataset(
+                name,
+                (n, *tail),
+                dtype="bool" if name == "valid" else "f8",
+                chunks=(PROFILE_CHUNK_ROWS, *tail),
+            )
+            for name, tail in columns
+        }
+        for lo in range(0, n, chunk):
+            hi = min(lo + chunk, n)
+            t = f["samples/t"][lo:hi]
+            marker = f["samples/marker"][lo:hi]
+            ee = f["samples/ee"][lo:hi]
+            blocks = {"t": t, "position": ee, "axes": marker, "valid": t > 0}
+            for name, tail in columns:
+                a = blocks.get(name)
+                if a is None:  # profile-sized values, made without work worth timing
+                    a = np.broadcast_to(
+                        marker[:, :1, None] if tail == (3, 3) else marker[:, :1], (hi - lo, *tail)
+                    )
+                ds[name][lo:hi] = a
 
 
 def write_big_session(path: Path, n: int, params: Params, chunk: int = 1 << 18) -> None:

@@ -54,3 +54,39 @@ def test_compute_is_bit_for_bit_what_it_was(tmp_path, name, chunk):
             assert getattr(p, col) is None, col
             continue
         np.testing.assert_array_equal(getattr(p, col), saved[key], err_msg=col)
+
+
+def test_an_error_in_the_append_thread_reaches_the_caller_and_leaves_nothing(tmp_path, monkeypatch):
+    """The writes run in a thread beside the kernel: their errors must still end compute
+    with the error (not a hang, not a half-written file)."""
+    import wiggle.profile as profile_module
+    from wiggle.errors import WiggleError
+
+    real = profile_module.ProfileWriter.append
+    calls = []
+
+    def failing(self, **columns):
+        calls.append(len(columns["t"]))
+        if len(calls) == 3:
+            raise WiggleError("disk on fire (test)")
+        return real(self, **columns)
+
+    monkeypatch.setattr(profile_module.ProfileWriter, "append", failing)
+    src = random_session(tmp_path / "s.h5")
+    with pytest.raises(WiggleError, match="disk on fire"):
+        compute_profile(src, tmp_path / "p.h5", chunk_samples=300)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.h5"]
+
+
+def test_an_error_in_a_read_ahead_chunk_names_its_row(tmp_path):
+    """Reads run one chunk ahead in a thread; a bad row still fails with its place."""
+    import h5py
+
+    from wiggle.errors import InputError
+
+    src = random_session(tmp_path / "s.h5")
+    with h5py.File(src, "r+") as f:
+        f["samples/marker"][1234, 1] = np.nan
+    with pytest.raises(InputError, match=r"/samples/marker, row 1234"):
+        compute_profile(src, tmp_path / "p.h5", chunk_samples=300)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.h5"]

@@ -368,6 +368,7 @@ def test_out_must_be_c_contiguous():
         out.gains.copy(),
         out.valid.copy(),
         out.covariance.copy(),
+        out.rotation.copy(),
     )
     with pytest.raises(ValueError, match="C-contiguous"):
         stiffness_from_covariance(cov, M, out=strided)
@@ -385,3 +386,23 @@ def test_the_batch_carries_the_window_covariance_it_came_from():
         want = np.cov(p[i - L + 1 : i + 1].T, bias=True)
         np.testing.assert_allclose(batch.covariance[i], want, rtol=1e-10, atol=1e-15)
     assert not batch.covariance[: L - 1].any()  # warm-up: no window, zeros
+
+
+def test_the_kernel_quaternions_are_those_of_its_frames_bit_for_bit():
+    """Fused into the kernel's pass, the quaternions are the same bits as
+    quaternion_from_matrix of the frames it writes (and scipy agrees to rounding)."""
+    from scipy.spatial.transform import Rotation
+
+    from wiggle.method import stiffness_batch
+    from wiggle.rotations import quaternion_from_matrix
+
+    rng = np.random.default_rng(9)
+    p = (
+        rng.normal(scale=[0.2, 0.1, 0.05], size=(5000, 3))
+        @ Rotation.random(random_state=3).as_matrix()
+    )
+    batch = stiffness_batch(p, 100, M, threads=2, piece_rows=700)
+    np.testing.assert_array_equal(batch.rotation, quaternion_from_matrix(batch.frame))
+    want = Rotation.from_matrix(batch.frame).as_quat()
+    want *= np.where(want[:, 3:] < 0, -1.0, 1.0)
+    np.testing.assert_allclose(batch.rotation, want, atol=1e-12)

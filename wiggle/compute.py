@@ -25,11 +25,11 @@ from wiggle.haptics import haptic_stiffness
 from wiggle.method import stiffness_batch
 from wiggle.output import atomic_output, check_output
 from wiggle.params import Params
-from wiggle.profile import Profile, ProfileInfo, ProfileWriter, read_profile
-from wiggle.provenance import file_sha256, operation
+from wiggle.profile import BackgroundAppender, Profile, ProfileInfo, ProfileWriter, read_profile
+from wiggle.provenance import FileHash, operation
 from wiggle.refine import Prior, Refinement, overwrite_spans
 from wiggle.session import FORMAT as SESSION_FORMAT
-from wiggle.session import Session, SessionReader, trials_from_events
+from wiggle.session import Samples, Session, SessionReader, trials_from_events
 
 #: Rows per chunk, rounded down to a whole number of windows: two of the kernel's pieces
 #: (one per thread), while a chunk's arrays, about 1 kB a row in all, stay near 70 MB.
@@ -190,7 +190,7 @@ def _compute(
     warnings = list(source.warnings) + warnings_rate
     chunk = max(1, chunk_samples // window) * window
     m, h = params.method, params.haptic
-    sha256 = file_sha256(input_path)
+    sha256 = ""  # filled in when the profile is finished (see below)
     arguments: dict[str, Any] = {"params": params.origin, "window_samples": window}
     sources = [provenance.source(input_path, sha256)]
     if trajectory is not None:
@@ -223,15 +223,21 @@ def _compute(
         orientation_from = "trajectory" if trajectory.orientation is not None else None
     else:
         orientation_from = "session" if source.has("ee_orientation") else None
+    # The input's hash is read in a thread of its own while the compute runs (hashlib and
+    # file reads release the GIL); it is needed only when the profile is finished.
+    hashing = FileHash(input_path)
     with atomic_output(output_path, force) as tmp:
         writer = ProfileWriter(tmp, info, orientation=orientation_from is not None)
+        appends = BackgroundAppender(writer)
+        reads: _ReadAhead | None = None
         try:
-            for start in range(0, n, chunk):
-                stop = min(start + chunk, n)
-                lead = window if start else 0
-                s = source.read(
-                    start - lead, stop, fields=("ee_orientation",) if orientation_from else ()
-                )
+            fields = ("ee_orientation",) if orientation_from else ()
+            spans = [
+                (start, min(start + chunk, n), window if start else 0)
+                for start in range(0, n, chunk)
+            ]
+            reads = _ReadAhead(lambda a, b: source.read(a, b, fields=fields), spans)
+            for (start, stop, lead), s in zip(spans, reads, strict=True):
                 batch = stiffness_batch(s.perturbation, window, m)
                 keep = slice(lead, None)
                 t = s.t[keep]
@@ -262,9 +268,9 @@ def _compute(
                     columns = refinement.apply(t, columns)
                     k, valid = columns["stiffness"], columns["valid"]
                     gains = np.linalg.eigvalsh(k)
-                writer.append(**extra, **columns, t=t, position=position)
+                appends.put(**extra, **columns, t=t, position=position)
                 if valid.any():
-                    diag = np.diagonal(k[valid], axis1=1, axis2=2)
+                    diag = np.diagonal(k, axis1=1, axis2=2)[valid]
                     dmin = np.minimum(dmin, diag.min(axis=0))
                     dmax = np.maximum(dmax, diag.max(axis=0))
                     g = gains[valid]
@@ -272,9 +278,16 @@ def _compute(
                     n_valid += int(valid.sum())
                 if progress is not None:
                     progress(stop, n)
+            appends.close()
             trials = trials_from_events(source.events)
-            writer.finish(trials, source.references)
+            sha256 = hashing.result()
+            info = _with_input_hash(info, input_path, sha256)
+            writer.finish(trials, source.references, info)
         except BaseException:
+            hashing.cancel()
+            if reads is not None:
+                reads.stop()
+            appends.abort()
             writer.abort()
             raise
     if trajectory is not None and not trajectory.covers(t_first, t_last):
@@ -339,3 +352,67 @@ def _refinement(
         path = input_path.parent / path.name
     prior = Prior.load(path, source.info.prior_sha256 or None)
     return Refinement(prior, overwrite_spans(source.events), ramp_s, params)
+
+
+def _with_input_hash(info: ProfileInfo, input_path: Path, sha256: str) -> ProfileInfo:
+    """``info`` with the input's hash filled in, in its attribute and its history source."""
+    history = []
+    for entry in info.history:
+        sources = [
+            {**src, "sha256": sha256}
+            if src.get("path") == str(input_path) and not src.get("sha256")
+            else src
+            for src in entry.get("sources", [])
+        ]
+        history.append({**entry, "sources": sources})
+    return dataclasses.replace(info, source_sha256=sha256, history=tuple(history))
+
+
+class _ReadAhead:
+    """Iterate ``read(start - lead, stop)`` over ``spans``, each chunk read in a thread while
+    the caller computes the one before (h5py's reads overlap numpy's work, which releases
+    the GIL). One chunk ahead at most; an error is raised where its chunk would come."""
+
+    def __init__(
+        self, read: Callable[[int, int], Samples], spans: list[tuple[int, int, int]]
+    ) -> None:
+        import queue
+        import threading
+
+        self._read, self._spans = read, spans
+        self._queue: queue.Queue[tuple[Samples | None, BaseException | None]] = queue.Queue(1)
+        self._stopped = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="session-read-ahead", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        for start, stop, lead in self._spans:
+            if self._stopped.is_set():
+                return
+            try:
+                item: tuple[Samples | None, BaseException | None] = (
+                    self._read(start - lead, stop),
+                    None,
+                )
+            except BaseException as exc:  # raised in the caller's thread
+                item = (None, exc)
+            while not self._stopped.is_set():
+                try:
+                    self._queue.put(item, timeout=0.1)
+                    break
+                except Exception:  # full: the caller is still computing
+                    continue
+            if item[1] is not None:
+                return
+
+    def __iter__(self):  # type: ignore[no-untyped-def]
+        for _ in self._spans:
+            samples, error = self._queue.get()
+            if error is not None:
+                raise error
+            yield samples
+
+    def stop(self) -> None:
+        """Stop reading ahead (after an error or an interrupt) and wait for the thread."""
+        self._stopped.set()
+        self._thread.join(timeout=5.0)

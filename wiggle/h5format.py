@@ -315,7 +315,12 @@ def check_finite(
     values: np.ndarray, path: Path, name: str, offset: int = 0, limit: float | None = None
 ) -> None:
     """InputError naming the first row with a NaN or Inf (or a magnitude above ``limit``)."""
-    if len(values) == 0:
+    if values.size == 0:
+        return
+    # Fast path, two passes and no temporary: min and max propagate NaN, and are finite
+    # (and within the limit) exactly when every value is. Rows are located only on failure.
+    lo, hi = float(values.min()), float(values.max())
+    if math.isfinite(lo) and math.isfinite(hi) and (limit is None or max(-lo, hi) <= limit):
         return
     flat = values.reshape(len(values), -1)
     bad = ~np.isfinite(flat).all(axis=1)

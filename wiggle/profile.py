@@ -114,6 +114,10 @@ class Profile:
         return len(self.t)
 
 
+#: HDF5 chunk of the profile's datasets, rows (see ProfileWriter).
+DEFAULT_CHUNK_ROWS = 4096
+
+
 class ProfileWriter:
     """Write a profile chunk by chunk into ``path`` (the caller provides a temporary path).
 
@@ -132,7 +136,7 @@ class ProfileWriter:
         self,
         path: str | Path,
         info: ProfileInfo,
-        chunk_rows: int = 4096,
+        chunk_rows: int = DEFAULT_CHUNK_ROWS,
         orientation: bool = False,
         covariance: bool | None = None,
     ) -> None:
@@ -183,7 +187,12 @@ class ProfileWriter:
         for name, values in columns.items():
             # The last gate before the file: nothing non-finite is ever written (bounded
             # inputs should make it impossible; if not, this says where, not the file).
-            if values.dtype.kind == "f" and not np.isfinite(values).all():
+            # min and max propagate NaN: two passes without a temporary, rows only on failure.
+            if (
+                values.dtype.kind == "f"
+                and values.size
+                and not (math.isfinite(values.min()) and math.isfinite(values.max()))
+            ):
                 row = int(np.argmax(~np.isfinite(values.reshape(m, -1)).all(axis=1)))
                 raise WiggleError(
                     f"computed a NaN or Inf {name} at profile row {self.n + row} "
@@ -200,9 +209,17 @@ class ProfileWriter:
 
     @signals_held
     def finish(
-        self, trials: list[Trial] | tuple[Trial, ...], references: dict[str, Any] | None
+        self,
+        trials: list[Trial] | tuple[Trial, ...],
+        references: dict[str, Any] | None,
+        info: ProfileInfo | None = None,
     ) -> None:
-        """Write trials and references and close the file."""
+        """Write trials and references and close the file; with ``info``, its source hash
+        and history replace those given at the start (known only at the end: ``compute``
+        hashes its input while it computes)."""
+        if info is not None:
+            self._f.attrs["source_sha256"] = info.source_sha256
+            self._f.attrs["history"] = json.dumps(list(info.history))
         for tr in trials:
             for label, value in (("starts", tr.t_start), ("ends", tr.t_end)):
                 if not (math.isfinite(value) and abs(value) <= MAX_TIME_S):
@@ -383,3 +400,59 @@ def write_profile(
             writer.abort()
             raise
     return path
+
+
+class BackgroundAppender:
+    """:meth:`ProfileWriter.append` in a thread of its own, so that HDF5's writes (and the
+    writer's finite gate) overlap the next chunk's computation: numpy releases the GIL in
+    the kernel, and the writes run meanwhile. At most ``depth`` chunks wait in the queue.
+
+    An error in the thread is raised again by the next :meth:`put` or by :meth:`close`.
+    """
+
+    def __init__(self, writer: ProfileWriter, depth: int = 2) -> None:
+        import queue
+        import threading
+
+        self._writer = writer
+        self._queue: queue.Queue[dict[str, np.ndarray] | None] = queue.Queue(maxsize=depth)
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name="profile-appends", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while (columns := self._queue.get()) is not None:
+            if self._error is None:
+                try:
+                    self._writer.append(**columns)
+                except BaseException as exc:  # handed to the main thread
+                    self._error = exc
+
+    def _raise(self) -> None:
+        if self._error is not None:
+            error, self._error = self._error, None
+            raise error
+
+    def put(self, **columns: np.ndarray) -> None:
+        """Queue rows to append (as :meth:`ProfileWriter.append` takes them)."""
+        self._raise()
+        self._queue.put(columns)
+
+    def close(self) -> None:
+        """Wait for every queued append; raise the thread's error, if any."""
+        if self._thread.is_alive():
+            self._queue.put(None)
+            self._thread.join()
+        self._raise()
+
+    def abort(self) -> None:
+        """Stop after the append in progress, dropping the rest (errors are dropped too)."""
+        if self._thread.is_alive():
+            while True:  # empty the queue so the sentinel fits
+                try:
+                    self._queue.get_nowait()
+                except Exception:
+                    break
+            self._queue.put(None)
+            self._thread.join()
+        self._error = None

@@ -32,6 +32,45 @@ def file_sha256(path: str | Path) -> str:
     return h.hexdigest()
 
 
+class FileHash:
+    """The SHA-256 of a file, read in a thread of its own (hashlib and file reads release
+    the GIL, so it runs beside numpy work). :meth:`cancel` stops it at the next block;
+    the thread is a daemon, so an interrupted command never waits for it."""
+
+    def __init__(self, path: str | Path) -> None:
+        import threading
+
+        self._path = Path(path)
+        self._stop = threading.Event()
+        self._digest: str | None = None
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name="input-sha256", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        try:
+            h = hashlib.sha256()
+            with open(self._path, "rb") as f:
+                while not self._stop.is_set() and (block := f.read(1 << 20)):
+                    h.update(block)
+            self._digest = h.hexdigest()
+        except BaseException as exc:  # handed to result()
+            self._error = exc
+
+    def result(self) -> str:
+        """The hex digest (waits for the thread); re-raises its error."""
+        self._thread.join()
+        if self._error is not None:
+            raise self._error
+        if self._stop.is_set() or self._digest is None:
+            raise RuntimeError("the hash was cancelled")
+        return self._digest
+
+    def cancel(self) -> None:
+        """Stop reading (the result is then unavailable)."""
+        self._stop.set()
+
+
 def source(
     path: str | Path, sha256: str | None = None, history: Sequence[dict[str, Any]] = ()
 ) -> dict[str, Any]:

@@ -43,14 +43,14 @@ from typing import Any, Literal
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from wiggle.compute import file_sha256, profile_of_session
+from wiggle.compute import profile_of_session
 from wiggle.errors import InputError
 from wiggle.h5format import attr_str, open_hdf5, sniff_format
 from wiggle.metrics import orientation_accuracy, orientation_error, size_accuracy, size_error
 from wiggle.params import Params
 from wiggle.profile import FORMAT as PROFILE_FORMAT
 from wiggle.profile import Profile, read_profile
-from wiggle.provenance import source_session
+from wiggle.provenance import file_sha256, source_session
 from wiggle.references import (
     ReferenceSet,
     check_demonstrable,

@@ -25,7 +25,7 @@ import numpy as np
 
 from wiggle.eig3 import CHUNK, N_WORK_ROWS, solve_components
 from wiggle.params import MethodParams
-from wiggle.rotations import quaternion_from_matrix
+from wiggle.rotations import shepperd_components
 
 
 def stiffness_gain(sigma: np.ndarray, method: MethodParams) -> np.ndarray:
@@ -66,6 +66,8 @@ class StiffnessBatch:
     valid : (N,) False for warm-up samples (window not yet full: K = K_max I).
     covariance : (N, 3, 3) the window covariance Sigma in m^2 (eq. 2) that gave ``K``;
         zeros where not valid (no window).
+    rotation : (N, 4) ``frame`` as quaternions (x, y, z, w), w >= 0 (Shepperd's method,
+        computed in the kernel's pass from the frame it builds).
     """
 
     stiffness: np.ndarray
@@ -74,11 +76,7 @@ class StiffnessBatch:
     gains: np.ndarray
     valid: np.ndarray
     covariance: np.ndarray
-
-    @property
-    def rotation(self) -> np.ndarray:
-        """(N, 4) principal frames as quaternions (x, y, z, w) with w >= 0."""
-        return quaternion_from_matrix(self.frame)
+    rotation: np.ndarray
 
 
 def empty_batch(n: int) -> StiffnessBatch:
@@ -90,6 +88,7 @@ def empty_batch(n: int) -> StiffnessBatch:
         np.empty((n, 3)),
         np.empty(n, bool),
         np.empty((n, 3, 3)),
+        np.empty((n, 4)),
     )
 
 
@@ -102,6 +101,7 @@ def batch_rows(batch: StiffnessBatch, lo: int, hi: int) -> StiffnessBatch:
         batch.gains[lo:hi],
         batch.valid[lo:hi],
         batch.covariance[lo:hi],
+        batch.rotation[lo:hi],
     )
 
 
@@ -120,6 +120,7 @@ def fill_warm_up(
     out.axes[rows] = method.sigma_min_m
     out.valid[rows] = False
     out.covariance[rows] = 0.0
+    out.rotation[rows] = (0.0, 0.0, 0.0, 1.0)  # the identity frame
 
 
 def stiffness_from_covariance(
@@ -146,8 +147,10 @@ def stiffness_from_covariance(
         out = empty_batch(n)
     elif not all(
         a.flags.c_contiguous
-        for a in (out.stiffness, out.axes, out.frame, out.gains, out.valid, out.covariance)
-    ):
+        for a in (
+            out.stiffness, out.axes, out.frame, out.gains, out.valid, out.covariance, out.rotation
+        )
+    ):  # fmt: skip
         raise ValueError("out: arrays must be C-contiguous (see empty_batch)")
     work = np.empty((WORK_ROWS, min(n, CHUNK)))
     for lo in range(0, n, CHUNK):
@@ -241,6 +244,10 @@ def stiffness_from_components(
     np.copyto(f[:, 1], v[:, 1])
     np.negative(v[:, 0], out=f[:, 2])
     out.frame.reshape(n, 9)[:] = k9.T
+    # The quaternions from the frame while it is in cache, component-major: f[r, c] = m_rc.
+    out.rotation[:] = shepperd_components(
+        f[0, 0], f[1, 1], f[2, 2], f[0, 1], f[1, 0], f[0, 2], f[2, 0], f[1, 2], f[2, 1]
+    ).T
     out.covariance.reshape(n, 9)[:] = c6[_SIGMA9].T
     if not valid.all():
         fill_warm_up(out, method, ~valid)

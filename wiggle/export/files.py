@@ -14,7 +14,6 @@ from pathlib import Path
 
 import numpy as np
 
-from wiggle.compute import file_sha256
 from wiggle.export.checks import CheckReport, ExportRefused
 from wiggle.export.encodings import (
     COLUMNS,
@@ -35,6 +34,7 @@ from wiggle.export.rosbag import MessageFactory, check_bag_output, write_bag
 from wiggle.export.sidecar import build_sidecar, sidecar_path
 from wiggle.output import atomic_output, check_output, refuse_inputs
 from wiggle.profile import read_profile
+from wiggle.provenance import file_sha256
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from wiggle.compute import file_sha256, open_session_input
+from wiggle.compute import open_session_input
 from wiggle.errors import InputError
 from wiggle.params import Params
 from wiggle.plots.backend import (
@@ -43,6 +43,7 @@ from wiggle.plots.style import (
     shade_warm_up,
 )
 from wiggle.profile import Profile, read_profile
+from wiggle.provenance import file_sha256
 from wiggle.session import SessionReader
 
 if TYPE_CHECKING:
