@@ -194,8 +194,10 @@ def _compute(
     arguments: dict[str, Any] = {"params": params.origin, "window_samples": window}
     sources = [provenance.source(input_path, sha256)]
     if trajectory is not None:
-        arguments["trajectory"] = str(trajectory.path)
-        sources.append(provenance.source(trajectory.path))
+        # A trajectory given in memory (library use) has no file to name or hash.
+        arguments["trajectory"] = str(trajectory.path) if trajectory.path else "(in memory)"
+        if trajectory.path is not None:
+            sources.append(provenance.source(trajectory.path))
     refinement = _refinement(source, input_path, window / rate, params)
     if refinement is not None:
         prior = refinement.prior

@@ -129,7 +129,12 @@ def sniff_format(path: str | Path) -> str | None:
         return rescued
     try:
         with open_hdf5(path) as f:
-            return attr_str(f, "format")
+            try:
+                return attr_str(f, "format")
+            except (OSError, KeyError, RuntimeError) as exc:
+                # h5py's words for a damaged structure (a bad object header, a checksum)
+                reason = " ".join(str(exc).strip("'\"").split())
+                raise InputError(path, f"damaged HDF5 file ({reason})") from None
     except InputError:
         if rescued:
             return rescued
