@@ -22,7 +22,7 @@ from wiggle.csv_import import Trajectory, load_csv_session
 from wiggle.errors import InputError
 from wiggle.h5format import sniff_format
 from wiggle.haptics import haptic_stiffness
-from wiggle.method import stiffness_batch
+from wiggle.method import BatchKernel, default_threads
 from wiggle.output import atomic_output, check_output
 from wiggle.params import Params
 from wiggle.profile import BackgroundAppender, Profile, ProfileInfo, ProfileWriter, read_profile
@@ -30,6 +30,7 @@ from wiggle.provenance import FileHash, operation
 from wiggle.refine import Prior, Refinement, overwrite_spans
 from wiggle.session import FORMAT as SESSION_FORMAT
 from wiggle.session import Samples, Session, SessionReader, trials_from_events
+from wiggle.stiffness import batch_rows, empty_batch
 
 #: Rows per chunk, rounded down to a whole number of windows: two of the kernel's pieces
 #: (one per thread), while a chunk's arrays, about 1 kB a row in all, stay near 70 MB.
@@ -232,6 +233,7 @@ def _compute(
         writer = ProfileWriter(tmp, info, orientation=orientation_from is not None)
         appends = BackgroundAppender(writer)
         reads: _ReadAhead | None = None
+        kernel = BatchKernel(window, m, default_threads(min(n, chunk + window)))
         try:
             fields = ("ee_orientation",) if orientation_from else ()
             spans = [
@@ -239,8 +241,12 @@ def _compute(
                 for start in range(0, n, chunk)
             ]
             reads = _ReadAhead(lambda a, b: source.read(a, b, fields=fields), spans)
-            for (start, stop, lead), s in zip(spans, reads, strict=True):
-                batch = stiffness_batch(s.perturbation, window, m)
+            # Output buffers in a ring, reused chunk after chunk (no fresh pages): a chunk's
+            # rows are in the append queue (2), being appended (1) or being computed (1).
+            ring = [empty_batch(min(n, chunk + window)) for _ in range(min(len(spans), 4))]
+            for k, ((start, stop, lead), s) in enumerate(zip(spans, reads, strict=True)):
+                rows = stop - start + lead
+                batch = kernel(s.perturbation, batch_rows(ring[k % len(ring)], 0, rows))
                 keep = slice(lead, None)
                 t = s.t[keep]
                 if start == 0:
@@ -292,6 +298,8 @@ def _compute(
             appends.abort()
             writer.abort()
             raise
+        finally:
+            kernel.close()
     if trajectory is not None and not trajectory.covers(t_first, t_last):
         warnings.append(
             f"{trajectory.path}: trajectory spans {trajectory.t[0]:g}-{trajectory.t[-1]:g} s, "

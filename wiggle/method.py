@@ -78,46 +78,106 @@ def stiffness_batch(
     -----
     Each piece of rows goes from samples to outputs without leaving the cache: its
     covariances (:class:`~wiggle.covariance.BlockCovariance`) are computed component-major
-    straight into the eigen step's input, and each output array is written once.
+    straight into the eigen step's input, and each output array is written once. Callers
+    that compute chunk after chunk keep one :class:`BatchKernel` instead (its buffers and
+    threads are reused).
     """
     p = np.asarray(p, dtype=np.float64)
     n = p.shape[0]
-    L = window
     threads = default_threads(n) if threads is None else max(1, threads)
-    out = empty_batch(n)
-    fill_warm_up(batch_rows(out, 0, min(L - 1, n)), method)
-    if n < L:
-        return out
-    step = max(1, piece_rows // L) * L
-    # Row L-1 (the first full window) is block 0 alone; pieces of whole blocks follow it.
-    starts = list(range(L, n, step))
-    first = np.empty((6, 1))
-    first[:, 0] = first_window_covariance(p[:L])
-    stiffness_from_components(first, method, np.empty((WORK_ROWS, 1)), batch_rows(out, L - 1, L))
-    if not starts:
-        return out
-    threads = min(threads, len(starts))
+    with BatchKernel(window, method, threads, piece_rows=piece_rows) as kernel:
+        return kernel(p, empty_batch(n))
 
-    def run(share: list[int]) -> None:
-        # Each thread its own buffers, reused piece after piece: no allocation in the loop.
+
+class BatchKernel:
+    """:func:`stiffness_batch` for chunk after chunk: scratch buffers and worker threads
+    are made once and reused (fresh arrays of this size are fresh mappings, whose page
+    faults cost more than the arithmetic).
+
+    Parameters
+    ----------
+    window : L, window length in samples.
+    method : method parameters.
+    threads : worker threads (at least 1).
+    piece_rows : rows per piece (see :func:`stiffness_batch`).
+
+    Use as a context manager (the threads end on exit), or call :meth:`close`.
+    """
+
+    def __init__(
+        self, window: int, method: MethodParams, threads: int, *, piece_rows: int = PIECE_ROWS
+    ) -> None:
+        self.window, self.method = window, method
+        self.threads = max(1, threads)
+        self.step = max(1, piece_rows // window) * window
+        self._scratch: dict[int, tuple[BlockCovariance, np.ndarray, np.ndarray]] = {}
+        self._pool = ThreadPoolExecutor(max_workers=self.threads) if self.threads > 1 else None
+
+    def __enter__(self) -> BatchKernel:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """End the worker threads."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+
+    def _buffers(self, slot: int, rows: int) -> tuple[BlockCovariance, np.ndarray, np.ndarray]:
+        have = self._scratch.get(slot)
+        if have is None or have[1].shape[1] < rows:
+            have = (
+                BlockCovariance(self.window, rows),
+                np.empty((6, rows)),
+                np.empty((WORK_ROWS, rows)),
+            )
+            self._scratch[slot] = have
+        return have
+
+    def __call__(self, p: np.ndarray, out: StiffnessBatch) -> StiffnessBatch:
+        """The method on (N, 3) perturbations ``p`` (m), written into ``out`` (N rows,
+        C-contiguous, e.g. :func:`~wiggle.stiffness.batch_rows` of a reused batch)."""
+        p = np.asarray(p, dtype=np.float64)
+        n = p.shape[0]
+        L, method, step = self.window, self.method, self.step
+        fill_warm_up(batch_rows(out, 0, min(L - 1, n)), method)
+        if n < L:
+            return out
+        # Row L-1 (the first full window) is block 0 alone; pieces of whole blocks follow it.
+        starts = list(range(L, n, step))
+        first = np.empty((6, 1))
+        first[:, 0] = first_window_covariance(p[:L])
+        stiffness_from_components(
+            first, method, np.empty((WORK_ROWS, 1)), batch_rows(out, L - 1, L)
+        )
+        if not starts:
+            return out
+        threads = min(self.threads, len(starts)) if self._pool is not None else 1
         rows = min(step, n - L)
-        covariance = BlockCovariance(L, rows)
-        cov = np.empty((6, rows))
-        work = np.empty((WORK_ROWS, rows))
-        for lo in share:
-            hi = min(lo + step, n)
-            c = covariance(p[lo - L : hi], cov[:, : hi - lo])
-            stiffness_from_components(c, method, work, batch_rows(out, lo, hi))
 
-    if threads == 1:
-        run(starts)
-        return out
-    # Contiguous shares, so that each thread walks through memory in order.
-    bounds = np.linspace(0, len(starts), threads + 1).astype(int)
-    with ThreadPoolExecutor(max_workers=threads) as pool:
-        for f in [pool.submit(run, starts[a:b]) for a, b in itertools.pairwise(bounds)]:
+        def run(slot: int, share: list[int]) -> None:
+            # Each thread its own buffers, reused piece after piece and call after call.
+            covariance, cov, work = self._buffers(slot, rows)
+            for lo in share:
+                hi = min(lo + step, n)
+                c = covariance(p[lo - L : hi], cov[:, : hi - lo])
+                stiffness_from_components(c, method, work, batch_rows(out, lo, hi))
+
+        if threads == 1:
+            run(0, starts)
+            return out
+        # Contiguous shares, so that each thread walks through memory in order.
+        bounds = np.linspace(0, len(starts), threads + 1).astype(int)
+        assert self._pool is not None
+        futures = [
+            self._pool.submit(run, k, starts[a:b])
+            for k, (a, b) in enumerate(itertools.pairwise(bounds))
+        ]
+        for f in futures:
             f.result()
-    return out
+        return out
 
 
 class LiveStiffness:
