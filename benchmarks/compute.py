@@ -195,10 +195,60 @@ def main() -> None:
         f"{t_kernel / n * 1e9:.0f} ns/sample ({default_threads(n)} threads), "
         f"{t_kernel1 / n * 1e9:.0f} ns/sample (1 thread)"
     )
+    stages(p, window, params, args.repeat)
     print(f"naive total is extrapolated from {args.naive_samples} samples")
     print(f"streaming: median of {m_stream} pushes")
     if args.rss_samples:
         rss(args.rss_samples, params)
+
+
+def stages(p: np.ndarray, window: int, params: Params, repeat: int) -> None:
+    """The passes issue 17 moved or changed, each timed alone on the same rows (medians):
+    what the end-to-end path paid before, and what it pays now."""
+    from wiggle.haptics import haptic_stiffness
+    from wiggle.provenance import file_sha256
+    from wiggle.rotations import quaternion_from_matrix
+
+    n = len(p)
+    batch = stiffness_batch(p, window, params.method)
+    cols = [batch.stiffness, batch.axes, batch.rotation, batch.covariance, batch.frame]
+
+    def finite_before() -> None:  # np.isfinite(...).all() per column (a bool temporary each)
+        for c in cols:
+            bool(np.isfinite(c).all())
+
+    def finite_now() -> None:  # a sum: one pass, no temporary
+        for c in cols:
+            np.isfinite(c.sum())
+
+    with tempfile.TemporaryDirectory() as tmp:
+        f = Path(tmp) / "hash-me"
+        f.write_bytes(np.random.default_rng(3).bytes(180 * n))  # a session's size per sample
+        t_hash = median_time(lambda: file_sha256(f), repeat)
+    rows = [
+        (
+            "quaternions, separate pass (before)",
+            median_time(lambda: quaternion_from_matrix(batch.frame), repeat),
+            "now in the kernel's pass",
+        ),
+        (
+            "input SHA-256, 180 B/sample (before: in line)",
+            t_hash,
+            "now in a thread beside the compute",
+        ),
+        ("finite checks, isfinite().all() (before)", median_time(finite_before, repeat), ""),
+        ("finite checks, sum (now)", median_time(finite_now, repeat), ""),
+        (
+            "haptic stiffness (unchanged)",
+            median_time(
+                lambda: haptic_stiffness(batch.stiffness, params.method, params.haptic), repeat
+            ),
+            "in line",
+        ),
+    ]
+    print("stages, each alone:")
+    for name, total, note in rows:
+        print(f"  {name:48s}{total:8.3f} s {total / n * 1e9:7.0f} ns/sample  {note}")
 
 
 def io_floor(src: Path, out: Path, n: int, chunk: int = CHUNK_SAMPLES) -> None:

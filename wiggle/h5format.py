@@ -322,10 +322,12 @@ def check_finite(
     """InputError naming the first row with a NaN or Inf (or a magnitude above ``limit``)."""
     if values.size == 0:
         return
-    # Fast path, two passes and no temporary: min and max propagate NaN, and are finite
-    # (and within the limit) exactly when every value is. Rows are located only on failure.
-    lo, hi = float(values.min()), float(values.max())
-    if math.isfinite(lo) and math.isfinite(hi) and (limit is None or max(-lo, hi) <= limit):
+    # Fast path, one pass and no temporary: a sum is NaN or Inf if any value is (or if
+    # finite values overflow it, which the exact check below then clears). Rows are
+    # located only on failure.
+    if math.isfinite(float(values.sum())) and (
+        limit is None or max(-float(values.min()), float(values.max())) <= limit
+    ):
         return
     flat = values.reshape(len(values), -1)
     bad = ~np.isfinite(flat).all(axis=1)

@@ -187,13 +187,13 @@ class ProfileWriter:
         for name, values in columns.items():
             # The last gate before the file: nothing non-finite is ever written (bounded
             # inputs should make it impossible; if not, this says where, not the file).
-            # min and max propagate NaN: two passes without a temporary, rows only on failure.
-            if (
-                values.dtype.kind == "f"
-                and values.size
-                and not (math.isfinite(values.min()) and math.isfinite(values.max()))
-            ):
-                row = int(np.argmax(~np.isfinite(values.reshape(m, -1)).all(axis=1)))
+            # One pass without a temporary: a sum is NaN or Inf if any value is (or if
+            # finite values overflow it: the exact check then clears them); rows on failure.
+            if values.dtype.kind != "f" or not values.size or math.isfinite(values.sum()):
+                continue
+            bad = ~np.isfinite(values.reshape(m, -1)).all(axis=1)
+            if bad.any():
+                row = int(np.argmax(bad))
                 raise WiggleError(
                     f"computed a NaN or Inf {name} at profile row {self.n + row} "
                     f"(t = {columns['t'][row]:.6g} s); nothing was written"
@@ -268,6 +268,15 @@ def read_profile(path: str | Path) -> Profile:
         for a file that is not a readable profile, naming the dataset at fault.
     """
     path = Path(path)
+    try:
+        return _read_profile(path)
+    except (OSError, KeyError, RuntimeError) as exc:
+        # h5py's words for damaged HDF5 structures (a bad checksum, an unreadable chunk)
+        reason = " ".join(str(exc).strip("'\"").split())
+        raise InputError(path, f"damaged HDF5 file ({reason})") from None
+
+
+def _read_profile(path: Path) -> Profile:
     with open_wiggle_file(path, FORMAT, FORMAT_VERSION) as f:
         data = {}
         n = None
