@@ -36,7 +36,11 @@ def inspect(
         pt.add_column("key")
         pt.add_column("value")
         for section in ("method", "haptic", "device"):
-            for key, value in d.params.get(section, {}).items():
+            values = d.params.get(section, {})
+            if not isinstance(values, dict):  # a damaged store: shown as it is
+                pt.add_row(section, str(values))
+                continue
+            for key, value in values.items():
                 pt.add_row(
                     f"{section}.{key}", f"{value:.6g}" if isinstance(value, float) else str(value)
                 )

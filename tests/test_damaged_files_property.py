@@ -27,7 +27,6 @@ import hashlib
 import json
 import math
 import os
-import re
 import shutil
 import subprocess
 import sys
@@ -42,7 +41,7 @@ from typing import Any
 import h5py
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, event, given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from wiggle.errors import WiggleError
@@ -661,30 +660,6 @@ def run_command(
     return res, time.monotonic() - start
 
 
-# Bugs in files this suite may not change (wiggle/h5format.py, wiggle/session.py), reported
-# with reproductions; each has a strict xfail test at the end of this module
-# (test_a_damaged_group_header_is_one_error_line, ..._global_heap_is_answered_at_once). A command that
-# fails with exactly one of them is still checked for everything else (nothing left behind,
-# input unchanged), so that a rare random hit does not make the suite flaky.
-_FRAME = re.compile(r'File "([^"]+)", line \d+, in (\w+)')
-
-
-def known_bug(stderr: str) -> str | None:
-    """The reported bug a traceback is, or None."""
-    lines = stderr.strip().splitlines()
-    if "Traceback" not in stderr or not lines:
-        return None
-    frames = [f for f in _FRAME.findall(stderr) if "/wiggle/" in f[0] and "/wiggle_cli" not in f[0]]
-    if not frames:
-        return None
-    where = f"{Path(frames[-1][0]).name}:{frames[-1][1]}"
-    if lines[-1].startswith("KeyError: 'Unable to") and where.startswith(
-        ("h5format.py", "session.py")
-    ):
-        return f"h5py's KeyError for a damaged object header escapes {where}"
-    return None
-
-
 def global_heap_headers(data: bytes) -> set[int]:
     """Byte offsets of the headers of every global heap collection and of its objects (the
     variable-length strings' store), by the HDF5 format specification (III.E): "GCOL",
@@ -711,12 +686,6 @@ def assert_command_contract(
     name: str, args: list[Any], res: subprocess.CompletedProcess, out: Path, expected
 ) -> None:
     what = f"{name}: wiggle {' '.join(map(str, args))}\nexit {res.returncode}\n{res.stderr}"
-    bug = known_bug(res.stderr)
-    if bug is not None:
-        event(f"known bug: {bug}")
-        assert res.returncode == 1, what
-        assert list(out.iterdir()) == [], what
-        return
     assert "Traceback" not in res.stderr, what
     lines = [line for line in res.stderr.splitlines() if line.strip()]
     left = sorted(p.name for p in out.iterdir())
@@ -746,22 +715,10 @@ def command_property(kind: str, good: dict[str, Path], ops, names: list[str]) ->
             out.mkdir()
             tmp.mkdir()
             jobs.append((name, make_args(src, out), out, tmp, expected))
-        damaged = src.read_bytes()
-        original = good[kind].read_bytes()
         with ThreadPoolExecutor(PARALLEL) as pool:
             results = list(pool.map(lambda job: run_command(job[1], job[3]), jobs))
         for (name, args, out, tmp, expected), (res, elapsed) in zip(jobs, results, strict=True):
-            if res is None:
-                # HDF5 loops for ever on some damaged global heaps (reported; see
-                # test_a_damaged_global_heap_is_answered_at_once): that, and only that
-                a, b = np.frombuffer(original, np.uint8), np.frombuffer(damaged, np.uint8)
-                n = min(len(a), len(b))
-                touched = global_heap_headers(original) & set(
-                    np.flatnonzero(a[:n] != b[:n]).tolist()
-                )
-                assert touched, f"wiggle {' '.join(map(str, args))}: no answer in {BOUND_S:g} s"
-                event("known bug: HDF5 loops on a damaged global heap")
-                continue
+            assert res is not None, f"wiggle {' '.join(map(str, args))}: no answer in {BOUND_S:g} s"
             assert_command_contract(name, args, res, out, expected)
             assert elapsed < BOUND_S, (name, elapsed)
             # temporary directories (score and view compute a session in one) are removed
@@ -811,11 +768,6 @@ def test_the_damage_is_real(good, tmp_path, kind):
     assert res is not None and res.returncode == 1 and f"/{name}, row" in res.stderr
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="wiggle/session.py _read_events reads /events/* without the validated dataset() "
-    "reader (no shape, dtype or equal-length check): a traceback instead of one error line",
-)
 @pytest.mark.parametrize(
     "op",
     [
@@ -851,17 +803,11 @@ def test_a_damaged_object_header_is_one_error_line(good, tmp_path):
     bad.parent.mkdir()
     bad.write_bytes(bytes(data))
     res, _ = run_command(["inspect", bad], tmp_path)
-    assert res is not None and known_bug(res.stderr) is None, res.stderr
+    assert res is not None and "Traceback" not in res.stderr, res.stderr
     lines = res.stderr.strip().splitlines()
     assert res.returncode == 1 and len(lines) == 1 and lines[0].startswith("error: ")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="wiggle/session.py _read_events and _read_references open f['events'] and "
-    "f['references'] outside any handler: h5py's KeyError for a group whose object header "
-    "fails its checksum is a traceback instead of one error line",
-)
 @pytest.mark.parametrize("group", ["events", "references"])
 def test_a_damaged_group_header_is_one_error_line(good, tmp_path, group):
     with h5py.File(good["session"], "r") as f:
@@ -876,12 +822,6 @@ def test_a_damaged_group_header_is_one_error_line(good, tmp_path, group):
     assert res.returncode == 1 and len(lines) == 1 and lines[0].startswith("error: ")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="HDF5 (H5HG__cache_heap_deserialize) loops for ever, holding the GIL, on a global "
-    "heap whose free-space size is damaged: every command hangs at its first string "
-    "attribute and ignores SIGTERM; needs a pre-check in wiggle/h5format.py open_hdf5",
-)
 def test_a_damaged_global_heap_is_answered_at_once(good, tmp_path):
     data = bytearray(good["session"].read_bytes())
     free = max(global_heap_headers(bytes(data)) & set(range(data.find(b"GCOL"), len(data))))

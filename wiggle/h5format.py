@@ -154,6 +154,7 @@ def open_hdf5(path: Path) -> h5py.File:
     InputError
         for a truncated, corrupt or otherwise unreadable file.
     """
+    _check_global_heaps(path)
     try:
         return h5py.File(path, "r")
     except (OSError, RuntimeError) as exc:  # h5py raises RuntimeError for some corrupt headers
@@ -170,6 +171,67 @@ def open_hdf5(path: Path) -> h5py.File:
         return h5py.File(path, "r", libver="latest", swmr=True)
     except (OSError, RuntimeError) as exc:
         raise InputError(path, f"not a readable HDF5 file ({_reason(exc)})") from None
+
+
+#: Bytes at each end of a file searched for global heap collections (see below).
+_HEAP_SCAN_BYTES = 4 << 20
+
+
+def _check_global_heaps(path: Path) -> None:
+    """Refuse a file whose global heap collections are inconsistent, before HDF5 reads them.
+
+    Variable-length strings (every text attribute h5py writes) live in global heap
+    collections. HDF5 2.0 loops for ever, holding the GIL, on a collection whose free-space
+    object's size is damaged, so neither a timeout nor a signal would end the command.
+    Each collection (HDF5 file format specification III.E): "GCOL", version (1), reserved
+    (3), collection size (8); then objects: index (2), reference count (2), reserved (4),
+    size (8), data padded to 8 bytes; index 0 is the free space, the last object. The walk
+    through the objects must end exactly at the collection's end.
+
+    wiggle's writers put their attributes at the start of a file (created first) and at its
+    end (written at close), so the first and last ``_HEAP_SCAN_BYTES`` are searched: a
+    bounded cost whatever the file's size.
+    """
+    size = path.stat().st_size
+    with path.open("rb") as fh:
+        head = fh.read(_HEAP_SCAN_BYTES)
+        if size > 2 * _HEAP_SCAN_BYTES:
+            fh.seek(size - _HEAP_SCAN_BYTES)
+            tail_at = size - _HEAP_SCAN_BYTES
+            tail = fh.read(_HEAP_SCAN_BYTES)
+        else:
+            tail_at, tail = 0, b""
+    for base, data in ((0, head), (tail_at, tail)):
+        start = data.find(b"GCOL")
+        while start >= 0:
+            problem = _heap_problem(data, start)
+            if problem:
+                raise InputError(
+                    path, f"damaged HDF5 file (global heap at byte {base + start}: {problem})"
+                )
+            start = data.find(b"GCOL", start + 4)
+
+
+def _heap_problem(data: bytes, start: int) -> str:
+    """What is wrong with the global heap collection at ``start`` ("" if nothing, or if
+    it is not a collection's header after all, or runs past the bytes read)."""
+    if len(data) < start + 16 or data[start + 4] != 1:
+        return ""  # not a version-1 collection: a chance "GCOL" in other bytes
+    total = int.from_bytes(data[start + 8 : start + 16], "little")
+    end = start + total
+    if total < 16 + 16 or end > len(data):
+        return "" if end > len(data) else f"collection size {total}"
+    p = start + 16
+    while p + 16 <= end:
+        index = int.from_bytes(data[p : p + 2], "little")
+        length = int.from_bytes(data[p + 8 : p + 16], "little")
+        if index == 0:  # the free space: exactly what is left of the collection
+            return "" if length == end - p else f"free space of {length} bytes in {end - p}"
+        step = 16 + (length + 7) // 8 * 8
+        if step > end - p:
+            return f"object {index} of {length} bytes past the collection's end"
+        p += step
+    return ""
 
 
 def _superblock_eof(path: Path) -> int | None:
@@ -211,7 +273,15 @@ def attr_str(obj: h5py.HLObject, name: str, default: str = "", path: Path | None
             raise InputError(
                 path or obj.file.filename, "is not UTF-8 text", f"attribute {name}"
             ) from None
-    return str(value)
+    text = str(value)
+    try:
+        # h5py passes bad UTF-8 of a variable-length string through as lone surrogates
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        raise InputError(
+            path or obj.file.filename, "is not UTF-8 text", f"attribute {name}"
+        ) from None
+    return text
 
 
 def attr_int(obj: h5py.HLObject, name: str, path: Path) -> int | None:

@@ -276,6 +276,12 @@ class SessionReader:
             return
         try:
             self._open()
+        except (OSError, KeyError, RuntimeError) as exc:
+            # h5py's words for a damaged structure (a group header failing its checksum, an
+            # unreadable chunk): one line naming the file.
+            self._f.close()
+            reason = " ".join(str(exc).strip("'\"").split())
+            raise InputError(self.path, f"damaged HDF5 file ({reason})") from None
         except BaseException:
             self._f.close()
             raise
@@ -429,15 +435,20 @@ def read_session(path: str | Path) -> Session:
 def _read_events(f: h5py.File, path: Path) -> Events:
     if "events" not in f:
         return Events()
-    g = f["events"]
+    # Each events dataset through the validated reader: one dimension, the dtype it needs.
+    t_ds = dataset(f, "events/t", path, (), kinds="fiu")
+    kind_ds = dataset(f, "events/kind", path, (), kinds="S")
+    trial_ds = dataset(f, "events/trial", path, (), kinds="iu")
+    ref_ds = dataset(f, "events/reference", path, (), required=False, kinds="S")
+    lengths = {d.name: d.shape[0] for d in (t_ds, kind_ds, trial_ds, ref_ds) if d is not None}
+    if len(set(lengths.values())) > 1:
+        raise InputError(path, f"events of unequal lengths {lengths}", "group /events")
+    n = t_ds.shape[0]
     try:
-        n = min(g[k].shape[0] for k in ("t", "kind", "trial"))
-        t = np.asarray(g["t"][:n], dtype=np.float64)
-        kind = tuple(k.decode() for k in g["kind"][:n])
-        trial = g["trial"][:n].astype(np.int64)
-        ref = tuple(r.decode() for r in g["reference"][:n]) if "reference" in g else ("",) * n
-    except KeyError as exc:
-        raise InputError(path, f"missing {exc.args[0]}", "group /events") from None
+        t = np.asarray(t_ds[:n], dtype=np.float64)
+        kind = tuple(k.decode() for k in kind_ds[:n])
+        trial = trial_ds[:n].astype(np.int64)
+        ref = tuple(r.decode() for r in ref_ds[:n]) if ref_ds is not None else ("",) * n
     except (UnicodeDecodeError, AttributeError, TypeError, ValueError) as exc:
         raise InputError(path, f"events of an unexpected type ({exc})", "group /events") from None
     # A NaN press time would become a trial ending at NaN in every profile and score.
