@@ -155,7 +155,6 @@ OPS = st.lists(
 @given(OPS)
 def test_any_sequence_of_edits_keeps_a_profile(profiles, ops):
     p = read_profile(profiles / "a.h5")
-    done = []
     for op in ops:
         if isinstance(op, tuple):  # a splice of b over a span of the current times
             t0 = float(p.t[0]) + op[1] * float(p.t[-1] - p.t[0]) / 8.0
@@ -165,7 +164,6 @@ def test_any_sequence_of_edits_keeps_a_profile(profiles, ops):
         except InputError as exc:
             assert "\n" not in str(exc)
             continue
-        done.append(op)
         assert_a_profile(p)
 
 

@@ -34,7 +34,7 @@ import numpy as np
 from wiggle import provenance
 from wiggle.compute import profile_of_session
 from wiggle.errors import InputError
-from wiggle.h5format import sniff_format
+from wiggle.h5format import input_file, sniff_format
 from wiggle.output import check_output
 from wiggle.params import Params
 from wiggle.profile import FORMAT as PROFILE_FORMAT
@@ -86,11 +86,7 @@ def load_demonstration(path: str | Path) -> Demonstration:
         for anything that is no session or profile, or an old profile whose session is not
         found unchanged.
     """
-    path = Path(path)
-    if path.is_dir():
-        raise InputError(path, "is a directory, not a profile or session file")
-    if not path.exists():
-        raise InputError(path, "no such file")
+    path = input_file(path, "a profile or session file")
     fmt = sniff_format(path)
     if fmt == SESSION_FORMAT:
         profile, warnings = profile_of_session(path)
@@ -145,7 +141,7 @@ def _fractional_rows(
     return np.interp(query, knots, rows), inside
 
 
-def _at_rows(values: np.ndarray, frac: np.ndarray) -> np.ndarray:
+def at_rows(values: np.ndarray, frac: np.ndarray) -> np.ndarray:
     """Linear interpolation of (N, ...) ``values`` at fractional rows."""
     lo = np.floor(frac).astype(np.int64)
     hi = np.minimum(lo + 1, len(values) - 1)
@@ -153,7 +149,7 @@ def _at_rows(values: np.ndarray, frac: np.ndarray) -> np.ndarray:
     return (1.0 - w) * values[lo] + w * values[hi]
 
 
-def _valid_at_rows(valid: np.ndarray, frac: np.ndarray) -> np.ndarray:
+def _validat_rows(valid: np.ndarray, frac: np.ndarray) -> np.ndarray:
     lo = np.floor(frac).astype(np.int64)
     hi = np.minimum(lo + 1, len(valid) - 1)
     return valid[lo] & (valid[hi] | (frac == lo))
@@ -218,7 +214,7 @@ def compose(
     for d, frac in aligned:
         f = frac[rows]
         p = d.profile
-        distance = np.linalg.norm(_at_rows(p.position, f) - ref.position[rows], axis=1)
+        distance = np.linalg.norm(at_rows(p.position, f) - ref.position[rows], axis=1)
         k = int(np.argmax(distance))
         if distance[k] > tolerance_m:
             raise InputError(
@@ -227,8 +223,8 @@ def compose(
                 f"t = {ref.t[rows][k]:.3f} s (tolerance {tolerance_m:g} m; see --tolerance)",
             )
         worst = max(worst, float(distance[k]))
-        sigma += _at_rows(p.covariance, f)
-        valid &= _valid_at_rows(p.valid, f)
+        sigma += at_rows(p.covariance, f)
+        valid &= _validat_rows(p.valid, f)
     columns = columns_from_covariance(sigma, valid, params)
     columns["t"] = ref.t[rows]
     columns["position"] = ref.position[rows]

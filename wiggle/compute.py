@@ -20,7 +20,7 @@ import numpy as np
 from wiggle import provenance
 from wiggle.csv_import import Trajectory, load_csv_session
 from wiggle.errors import InputError
-from wiggle.h5format import sniff_format
+from wiggle.h5format import input_file, sniff_format
 from wiggle.haptics import haptic_stiffness
 from wiggle.method import BatchKernel, default_threads
 from wiggle.output import atomic_output, check_output
@@ -82,11 +82,7 @@ def open_session_input(
     (source, params): ``source`` has ``len()``, ``read(start, stop)``, ``info``, ``events``,
     ``references``, ``warnings``; close it if it is a :class:`SessionReader`.
     """
-    path = Path(path)
-    if path.is_dir():
-        raise InputError(path, "is a directory, not a session file")
-    if not path.exists():
-        raise InputError(path, "no such file")
+    path = input_file(path, "a session file")
     fmt = sniff_format(path)
     if fmt is None:
         if path.suffix.lower() in (".h5", ".hdf5"):

@@ -29,7 +29,7 @@ import numpy as np
 
 from wiggle import provenance
 from wiggle.blend import blend, low_pass, span_weight
-from wiggle.compose import DEFAULT_TOLERANCE_M, load_demonstration
+from wiggle.compose import DEFAULT_TOLERANCE_M, at_rows, load_demonstration
 from wiggle.errors import InputError
 from wiggle.output import check_output
 from wiggle.params import Params
@@ -198,10 +198,7 @@ def splice(profile: Profile, op: Splice) -> tuple[Profile, dict[str, Any]]:
     rows = np.flatnonzero(w > 0)
     tr = t[rows]
     frac = np.interp(tr, other.t, np.arange(len(other), dtype=np.float64))
-    i0 = np.floor(frac).astype(np.int64)
-    i1 = np.minimum(i0 + 1, len(other) - 1)
-    a = (frac - i0)[:, None]
-    position = (1 - a) * other.position[i0] + a * other.position[i1]
+    position = at_rows(other.position, frac)
     distance = np.linalg.norm(position - profile.position[rows], axis=1)
     if len(distance) and distance.max() > DEFAULT_TOLERANCE_M:
         k = int(np.argmax(distance))

@@ -106,6 +106,17 @@ def _reason(exc: Exception) -> str:
     return text.strip()
 
 
+def input_file(path: str | Path, expected: str) -> Path:
+    """``path`` as a Path, or the one-line error for a directory or a missing file
+    (``expected``: what should be there, e.g. ``"a session file"``)."""
+    path = Path(path)
+    if path.is_dir():
+        raise InputError(path, f"is a directory, not {expected}")
+    if not path.exists():
+        raise InputError(path, "no such file")
+    return path
+
+
 def sniff_format(path: str | Path) -> str | None:
     """The ``format`` attribute of an HDF5 file, ``""`` for HDF5 without one, None if not HDF5.
 

@@ -155,7 +155,6 @@ class _Column:
     def __init__(self, records: np.ndarray, rows: np.ndarray, name: str) -> None:
         self._records, self._rows, self._name = records, rows, name
         self.shape = (len(rows), *records.dtype[name].shape)
-        self.dtype = records.dtype[name].base
 
     def __getitem__(self, index: slice | int) -> np.ndarray:
         rows = self._rows[index]

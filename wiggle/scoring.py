@@ -45,7 +45,7 @@ from scipy.spatial.transform import Rotation
 
 from wiggle.compute import profile_of_session
 from wiggle.errors import InputError
-from wiggle.h5format import attr_str, open_hdf5, sniff_format
+from wiggle.h5format import attr_str, input_file, open_hdf5, sniff_format
 from wiggle.metrics import orientation_accuracy, orientation_error, size_accuracy, size_error
 from wiggle.params import Params
 from wiggle.profile import FORMAT as PROFILE_FORMAT
@@ -372,11 +372,7 @@ def load_input(path: str | Path) -> LoadedInput:
         for a missing or unreadable file, a file of another format, a session without
         trials, or anything ``compute`` refuses.
     """
-    path = Path(path)
-    if path.is_dir():
-        raise InputError(path, "is a directory, not a profile or session file")
-    if not path.exists():
-        raise InputError(path, "no such file")
+    path = input_file(path, "a profile or session file")
     fmt = sniff_format(path)
     if fmt is None:
         raise InputError(path, "not an HDF5 file; expected a wiggle profile or session")
