@@ -151,3 +151,63 @@ def test_stored_quaternions_must_be_unit(tmp_path):
         f["orientation"][7] = [0.0, 0.0, 0.0, 2.0]
     with pytest.raises(InputError, match=r"dataset /orientation, row 7: quaternion of norm 2"):
         read_profile(profile)
+
+
+def _shepperd_by_table(m: np.ndarray) -> np.ndarray:
+    """Shepperd's method as a gather from a stacked table (argmax pivot): the formulation
+    the kernel's quaternions were first computed with, and saved files hold."""
+    m00, m11, m22 = m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]
+    m01, m10, m02, m20, m12, m21 = (
+        m[:, 0, 1],
+        m[:, 1, 0],
+        m[:, 0, 2],
+        m[:, 2, 0],
+        m[:, 1, 2],
+        m[:, 2, 1],
+    )
+    tr = m00 + m11 + m22
+    cand = np.stack([1.0 + 2.0 * m00 - tr, 1.0 + 2.0 * m11 - tr, 1.0 + 2.0 * m22 - tr, 1.0 + tr])
+    pivot = np.argmax(cand, axis=0)
+    top = np.take_along_axis(cand, pivot[None], axis=0)[0]
+    half = 0.5 / np.sqrt(top)
+    s01, s02, s12 = m01 + m10, m02 + m20, m12 + m21
+    d21, d02, d10 = m21 - m12, m02 - m20, m10 - m01
+    table = np.stack(
+        [
+            np.stack([cand[0], s01, s02, d21]),
+            np.stack([s01, cand[1], s12, d02]),
+            np.stack([s02, s12, cand[2], d10]),
+            np.stack([d21, d02, d10, cand[3]]),
+        ]
+    )
+    q = np.take_along_axis(table, pivot[None, None, :], axis=0)[0] * half
+    q /= np.sqrt((q * q).sum(axis=0))
+    q *= np.where(q[3] < 0.0, -1.0, 1.0)
+    return q.T
+
+
+def test_quaternions_are_the_table_formulation_bit_for_bit():
+    """In place with three comparisons for the pivot, the same bits as the gather from a
+    stacked table, on random rotations and on those where candidates tie or vanish
+    (identity, half turns about the axes and diagonals, quarter turns)."""
+    from scipy.spatial.transform import Rotation
+
+    from wiggle.rotations import quaternion_from_matrix, shepperd_components
+
+    rots = [Rotation.random(20_000, random_state=4).as_matrix()]
+    axes = np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 0], [1, 0, 1], [0, 1, 1], [1, 1, 1]])
+    for angle in (0.0, np.pi / 2, np.pi, -np.pi / 2, 3 * np.pi / 4):
+        rots.append(
+            Rotation.from_rotvec(angle * axes / np.linalg.norm(axes, axis=1)[:, None]).as_matrix()
+        )
+    rots.append(np.round(Rotation.random(500, random_state=5).as_matrix(), 1))  # ties likely
+    m = np.concatenate(rots)
+    want = _shepperd_by_table(m)
+    got = quaternion_from_matrix(m)
+    assert got.tobytes() == want.tobytes()
+    # The kernel's call: rows of a work buffer, the result into a given array.
+    work, out = np.full((11, len(m) + 3), np.nan), np.empty((4, len(m)))
+    comps = [m[:, 0, 0], m[:, 1, 1], m[:, 2, 2], m[:, 0, 1], m[:, 1, 0], m[:, 0, 2], m[:, 2, 0]]
+    comps += [m[:, 1, 2], m[:, 2, 1]]
+    assert shepperd_components(*comps, out=out, work=work) is out
+    assert out.T.tobytes() == want.tobytes()

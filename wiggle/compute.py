@@ -212,9 +212,7 @@ def _compute(
         params=params.to_dict(),
         history=(operation("refine" if refinement else "compute", arguments, sources),),
     )
-    dmin, dmax = np.full(3, np.inf), np.full(3, -np.inf)
-    pmin, pmax = np.inf, -np.inf
-    n_valid = 0
+    ranges = _ValidRanges()
     t_first = t_last = 0.0
     # The equilibrium orientation: the given trajectory's (a trajectory replaces the
     # session's path, orientation included), else the session's own; else unknown.
@@ -239,7 +237,10 @@ def _compute(
             reads = _ReadAhead(lambda a, b: source.read(a, b, fields=fields), spans)
             # Output buffers in a ring, reused chunk after chunk (no fresh pages): a chunk's
             # rows are in the append queue (2), being appended (1) or being computed (1).
-            ring = [empty_batch(min(n, chunk + window)) for _ in range(min(len(spans), 4))]
+            # No frames: the profile stores them as quaternions.
+            ring = [
+                empty_batch(min(n, chunk + window), frame=False) for _ in range(min(len(spans), 4))
+            ]
             for k, ((start, stop, lead), s) in enumerate(zip(spans, reads, strict=True)):
                 rows = stop - start + lead
                 batch = kernel(s.perturbation, batch_rows(ring[k % len(ring)], 0, rows))
@@ -273,13 +274,7 @@ def _compute(
                     k, valid = columns["stiffness"], columns["valid"]
                     gains = np.linalg.eigvalsh(k)
                 appends.put(**extra, **columns, t=t, position=position)
-                if valid.any():
-                    diag = np.diagonal(k, axis1=1, axis2=2)[valid]
-                    dmin = np.minimum(dmin, diag.min(axis=0))
-                    dmax = np.maximum(dmax, diag.max(axis=0))
-                    g = gains[valid]
-                    pmin, pmax = min(pmin, float(g.min())), max(pmax, float(g.max()))
-                    n_valid += int(valid.sum())
+                ranges.add(k, gains, valid)
                 if progress is not None:
                     progress(stop, n)
             appends.close()
@@ -313,11 +308,11 @@ def _compute(
         duration_s=t_last - t_first,
         rate_hz=rate,
         window_samples=window,
-        valid_share=n_valid / n,
-        diagonal_min_n_per_m=dmin,
-        diagonal_max_n_per_m=dmax,
-        principal_min_n_per_m=pmin,
-        principal_max_n_per_m=pmax,
+        valid_share=ranges.count / n,
+        diagonal_min_n_per_m=ranges.diagonal_min,
+        diagonal_max_n_per_m=ranges.diagonal_max,
+        principal_min_n_per_m=ranges.gain_min,
+        principal_max_n_per_m=ranges.gain_max,
         trials=len(trials),
         params=params,
         warnings=tuple(warnings),
@@ -372,6 +367,29 @@ def _with_input_hash(info: ProfileInfo, input_path: Path, sha256: str) -> Profil
         ]
         history.append({**entry, "sources": sources})
     return dataclasses.replace(info, source_sha256=sha256, history=tuple(history))
+
+
+class _ValidRanges:
+    """Ranges over the valid rows seen so far, for the summary: K's diagonal (N/m) and the
+    principal stiffnesses (N/m). Column by column with ``where=``: a reduction down a
+    strided column costs a quarter of gathering the valid rows first."""
+
+    def __init__(self) -> None:
+        self.diagonal_min, self.diagonal_max = np.full(3, np.inf), np.full(3, -np.inf)
+        self.gain_min, self.gain_max = np.inf, -np.inf
+        self.count = 0
+
+    def add(self, stiffness: np.ndarray, gains: np.ndarray, valid: np.ndarray) -> None:
+        """Rows of K (M, 3, 3), their principal stiffnesses (M, 3) ascending, valid (M,)."""
+        k9 = stiffness.reshape(len(stiffness), 9)
+        for i in range(3):
+            kii = k9[:, 4 * i]
+            self.diagonal_min[i] = kii.min(where=valid, initial=self.diagonal_min[i])
+            self.diagonal_max[i] = kii.max(where=valid, initial=self.diagonal_max[i])
+        # Ascending: the least is in the first column, the greatest in the last.
+        self.gain_min = float(gains[:, 0].min(where=valid, initial=self.gain_min))
+        self.gain_max = float(gains[:, 2].max(where=valid, initial=self.gain_max))
+        self.count += int(np.count_nonzero(valid))
 
 
 class _ReadAhead:

@@ -152,6 +152,28 @@ def sniff_format(path: str | Path) -> str | None:
         raise
 
 
+def create_hdf5(path: Path, **kwargs: Any) -> h5py.File:
+    """Create the HDF5 file ``path`` for writing (h5py mode ``"w"``), for a writer whose
+    caller reserved ``path`` as an empty file (:func:`wiggle.output.temporary_beside`).
+
+    Such a file is removed and created afresh, exclusively, rather than truncated: ext4
+    flushes a file that was truncated to zero and rewritten when it is closed (its
+    ``auto_da_alloc`` safeguard for programs that rewrite files in place), and that close
+    then waits for the block allocation of everything written, about 0.12 s for the 300 MB
+    profile of 1e6 samples (``benchmarks/compute.py``). An output made under a temporary
+    name and renamed has no need of it. Any other existing file is truncated as by ``"w"``.
+    """
+    try:
+        reserved = path.stat().st_size == 0 and path.is_file()
+    except OSError:
+        reserved = False
+    if reserved:
+        path.unlink()
+        # "x" (O_EXCL): if another process took the name meanwhile, its file is not touched.
+        return h5py.File(path, "x", **kwargs)
+    return h5py.File(path, "w", **kwargs)
+
+
 def open_hdf5(path: Path) -> h5py.File:
     """Open an HDF5 file read-only, one-line errors; never waits on a damaged file.
 

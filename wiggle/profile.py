@@ -44,6 +44,7 @@ from wiggle.h5format import (
     attr_str,
     check_finite,
     check_unit_quaternions,
+    create_hdf5,
     dataset,
     open_wiggle_file,
     signals_held,
@@ -141,7 +142,7 @@ class ProfileWriter:
         covariance: bool | None = None,
     ) -> None:
         self.path = Path(path)
-        self._f = h5py.File(self.path, "w")
+        self._f = create_hdf5(self.path)
         f = self._f
         write_root_attrs(f, FORMAT, FORMAT_VERSION, info.params)
         f.attrs["source_file"] = info.source_file

@@ -45,6 +45,10 @@ def _shepperd(m: np.ndarray) -> np.ndarray:
     ).T  # fmt: skip
 
 
+#: Rows of the ``work`` buffer of :func:`shepperd_components`.
+SHEPPERD_WORK_ROWS = 11
+
+
 def shepperd_components(
     m00: np.ndarray,
     m11: np.ndarray,
@@ -55,32 +59,82 @@ def shepperd_components(
     m20: np.ndarray,
     m12: np.ndarray,
     m21: np.ndarray,
+    out: np.ndarray | None = None,
+    work: np.ndarray | None = None,
 ) -> np.ndarray:
     """Shepperd's method on the entries of N rotation matrices, each an (N,) array (any
-    strides: the batch kernel passes rows of its component-major buffer). Returns (4, N)
-    quaternions (x, y, z, w), w >= 0, component-major; the same operations in the same
-    order as :func:`quaternion_from_matrix`, so the same bits."""
-    tr = m00 + m11 + m22
-    # 4 * (x^2, y^2, z^2, w^2)
-    cand = np.stack([1.0 + 2.0 * m00 - tr, 1.0 + 2.0 * m11 - tr, 1.0 + 2.0 * m22 - tr, 1.0 + tr])
-    pivot = np.argmax(cand, axis=0)
-    top = np.take_along_axis(cand, pivot[None], axis=0)[0]
-    half = 0.5 / np.sqrt(top)  # 1 / (4 * the pivot component), the pivot >= 1/2
+    strides: the batch kernel passes rows of its component-major buffer).
+
+    Parameters
+    ----------
+    m00 ... m21 : (N,) the entries ``m_rc`` of the matrices.
+    out : (4, N) array for the result, or None.
+    work : (:data:`SHEPPERD_WORK_ROWS`, >= N) float64 scratch, C-contiguous, overwritten;
+        or None. The batch kernel passes rows of its own buffer (no fresh memory).
+
+    Returns
+    -------
+    (4, N) quaternions (x, y, z, w), w >= 0, component-major (``out`` when given).
+
+    Notes
+    -----
+    The pivot is the first largest of the four candidates, as ``argmax`` picks it, found
+    by three comparisons; the quaternion is built from the pivot's row of sums and
+    differences, with the same operations in the same order on every value as a gather
+    from a stacked table would make, so the bits do not depend on how it is computed.
+    """
+    n = m00.shape[0]
+    q = np.empty((4, n)) if out is None else out
+    w = np.empty((SHEPPERD_WORK_ROWS, n)) if work is None else work[:, :n]
+    cand, tr, sums = w[0:4], w[4], w[5:11]
+    np.add(m00, m11, out=tr)
+    tr += m22
+    # 4 * (x^2, y^2, z^2, w^2) = 1 + 2 m_kk - trace (k = x, y, z), 1 + trace
+    for k, mkk in enumerate((m00, m11, m22)):
+        np.multiply(mkk, 2.0, out=cand[k])
+        cand[k] += 1.0
+        cand[k] -= tr
+    np.add(tr, 1.0, out=cand[3])
     # Sums and differences of the off-diagonal pairs: 4xy = m01 + m10, 4wx = m21 - m12, ...
-    s01, s02, s12 = m01 + m10, m02 + m20, m12 + m21
-    d21, d02, d10 = m21 - m12, m02 - m20, m10 - m01
-    # Row k: 4 * q_k * (x, y, z, w) for pivot k.
-    table = np.stack(
-        [
-            np.stack([cand[0], s01, s02, d21]),
-            np.stack([s01, cand[1], s12, d02]),
-            np.stack([s02, s12, cand[2], d10]),
-            np.stack([d21, d02, d10, cand[3]]),
-        ]
-    )  # (4 pivots, 4 components, N)
-    q = np.take_along_axis(table, pivot[None, None, :], axis=0)[0] * half  # (4, N)
-    q /= np.sqrt((q * q).sum(axis=0))
-    q *= np.where(q[3] < 0.0, -1.0, 1.0)
+    s01, s02, s12, d21, d02, d10 = sums
+    np.add(m01, m10, out=s01)
+    np.add(m02, m20, out=s02)
+    np.add(m12, m21, out=s12)
+    np.subtract(m21, m12, out=d21)
+    np.subtract(m02, m20, out=d02)
+    np.subtract(m10, m01, out=d10)
+    # Row k: 4 * q_k * (x, y, z, w) for pivot k (the table is symmetric).
+    rows = (
+        (cand[0], s01, s02, d21),
+        (s01, cand[1], s12, d02),
+        (s02, s12, cand[2], d10),
+        (d21, d02, d10, cand[3]),
+    )
+    for c in range(4):
+        np.copyto(q[c], rows[0][c])
+    top = tr  # the trace is no longer needed: the running largest candidate
+    np.copyto(top, cand[0])
+    wins = np.empty(n, dtype=bool)
+    for k in (1, 2, 3):
+        # Strictly larger: a tie keeps the earlier pivot, as argmax does.
+        np.greater(cand[k], top, out=wins)
+        np.maximum(top, cand[k], out=top)
+        for c in range(4):
+            np.copyto(q[c], rows[k][c], where=wins)
+    half = top
+    np.sqrt(top, out=half)
+    np.divide(0.5, half, out=half)  # 1 / (4 * the pivot component), the pivot >= 1/2
+    q *= half
+    norm = cand[0]  # the candidates are spent
+    np.multiply(q[0], q[0], out=norm)
+    square = cand[1]
+    for c in (1, 2, 3):
+        np.multiply(q[c], q[c], out=square)
+        norm += square
+    np.sqrt(norm, out=norm)
+    q /= norm
+    np.less(q[3], 0.0, out=wins)
+    np.negative(q, out=q, where=wins)  # w >= 0 (-q is the same rotation)
     return q
 
 

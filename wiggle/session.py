@@ -58,6 +58,7 @@ from wiggle.h5format import (
     check_finite,
     check_increasing,
     check_unit_quaternions,
+    create_hdf5,
     dataset,
     open_wiggle_file,
     signals_held,
@@ -521,7 +522,7 @@ class SessionWriter:
         self.path = Path(path)
         self._params = params.to_dict() if isinstance(params, Params) else params
         self._raw: RawLogWriter | None = None
-        self._f = h5py.File(self.path, "w", libver="latest")
+        self._f = create_hdf5(self.path, libver="latest")
         try:
             self._create(info, references, chunk_rows, orientation, raw_log)
         except BaseException:

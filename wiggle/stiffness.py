@@ -25,7 +25,7 @@ import numpy as np
 
 from wiggle.eig3 import CHUNK, N_WORK_ROWS, solve_components
 from wiggle.params import MethodParams
-from wiggle.rotations import shepperd_components
+from wiggle.rotations import SHEPPERD_WORK_ROWS, shepperd_components
 
 
 def stiffness_gain(sigma: np.ndarray, method: MethodParams) -> np.ndarray:
@@ -61,7 +61,8 @@ class StiffnessBatch:
     stiffness : (N, 3, 3) K in N/m, base frame.
     axes : (N, 3) compliance semi-axes c in m, descending (long axis first).
     frame : (N, 3, 3) principal frame, rotation matrices (det +1) whose columns are the
-        directions of ``axes`` in order.
+        directions of ``axes`` in order; None in a batch made without it
+        (``empty_batch(n, frame=False)``: ``compute`` stores ``rotation`` only).
     gains : (N, 3) principal stiffnesses gamma in N/m, in the order of ``axes`` (ascending).
     valid : (N,) False for warm-up samples (window not yet full: K = K_max I).
     covariance : (N, 3, 3) the window covariance Sigma in m^2 (eq. 2) that gave ``K``;
@@ -72,19 +73,20 @@ class StiffnessBatch:
 
     stiffness: np.ndarray
     axes: np.ndarray
-    frame: np.ndarray
+    frame: np.ndarray | None
     gains: np.ndarray
     valid: np.ndarray
     covariance: np.ndarray
     rotation: np.ndarray
 
 
-def empty_batch(n: int) -> StiffnessBatch:
-    """An uninitialised batch of ``n`` rows, to be filled with ``out=``."""
+def empty_batch(n: int, frame: bool = True) -> StiffnessBatch:
+    """An uninitialised batch of ``n`` rows, to be filled with ``out=``; without the
+    frames (``frame=None``) if not ``frame``."""
     return StiffnessBatch(
         np.empty((n, 3, 3)),
         np.empty((n, 3)),
-        np.empty((n, 3, 3)),
+        np.empty((n, 3, 3)) if frame else None,
         np.empty((n, 3)),
         np.empty(n, bool),
         np.empty((n, 3, 3)),
@@ -97,7 +99,7 @@ def batch_rows(batch: StiffnessBatch, lo: int, hi: int) -> StiffnessBatch:
     return StiffnessBatch(
         batch.stiffness[lo:hi],
         batch.axes[lo:hi],
-        batch.frame[lo:hi],
+        None if batch.frame is None else batch.frame[lo:hi],
         batch.gains[lo:hi],
         batch.valid[lo:hi],
         batch.covariance[lo:hi],
@@ -115,7 +117,8 @@ def fill_warm_up(
     """
     k_max = method.k_max_n_per_m
     out.stiffness[rows] = k_max * np.eye(3)
-    out.frame[rows] = np.eye(3)
+    if out.frame is not None:
+        out.frame[rows] = np.eye(3)
     out.gains[rows] = k_max
     out.axes[rows] = method.sigma_min_m
     out.valid[rows] = False
@@ -146,7 +149,7 @@ def stiffness_from_covariance(
     if out is None:
         out = empty_batch(n)
     elif not all(
-        a.flags.c_contiguous
+        a is None or a.flags.c_contiguous
         for a in (
             out.stiffness, out.axes, out.frame, out.gains, out.valid, out.covariance, out.rotation
         )
@@ -243,11 +246,16 @@ def stiffness_from_components(
     np.copyto(f[:, 0], v[:, 2])
     np.copyto(f[:, 1], v[:, 1])
     np.negative(v[:, 0], out=f[:, 2])
-    out.frame.reshape(n, 9)[:] = k9.T
+    if out.frame is not None:
+        out.frame.reshape(n, 9)[:] = k9.T
     # The quaternions from the frame while it is in cache, component-major: f[r, c] = m_rc.
-    out.rotation[:] = shepperd_components(
-        f[0, 0], f[1, 1], f[2, 2], f[0, 1], f[1, 0], f[0, 2], f[2, 0], f[1, 2], f[2, 1]
-    ).T
+    # The solver's rows are free now (its eigenvectors are copied into f).
+    q = work[0:4, :n]
+    shepperd_components(
+        f[0, 0], f[1, 1], f[2, 2], f[0, 1], f[1, 0], f[0, 2], f[2, 0], f[1, 2], f[2, 1],
+        out=q, work=work[4 : 4 + SHEPPERD_WORK_ROWS],
+    )  # fmt: skip
+    out.rotation[:] = q.T
     out.covariance.reshape(n, 9)[:] = c6[_SIGMA9].T
     if not valid.all():
         fill_warm_up(out, method, ~valid)
@@ -260,7 +268,7 @@ class StiffnessSample:
 
     stiffness: np.ndarray
     axes: np.ndarray
-    frame: np.ndarray
+    frame: np.ndarray | None
     gains: np.ndarray
     valid: bool
 
