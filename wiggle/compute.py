@@ -225,7 +225,24 @@ def _compute(
     hashing = FileHash(input_path)
     with atomic_output(output_path, force) as tmp:
         writer = ProfileWriter(tmp, info, orientation=orientation_from is not None)
-        appends = BackgroundAppender(writer)
+
+        def finish_rows(rows: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+            """A chunk's columns from the kernel's rows, in the append thread (so this
+            overlaps the next chunk's kernel): positions and orientations from the
+            trajectory, the haptic stiffness, the blend with the prior, the ranges."""
+            t, gains = rows["t"], rows.pop("gains")
+            if trajectory is not None:
+                rows["position"] = trajectory.at(t)
+                if orientation_from == "trajectory":
+                    rows["orientation"] = trajectory.orientation_at(t)
+            rows["haptic_stiffness"] = haptic_stiffness(rows["stiffness"], m, h)
+            if refinement is not None:
+                rows.update(refinement.apply(t, rows))
+                gains = np.linalg.eigvalsh(rows["stiffness"])
+            ranges.add(rows["stiffness"], gains, rows["valid"])
+            return rows
+
+        appends = BackgroundAppender(writer, prepare=finish_rows)
         reads: _ReadAhead | None = None
         kernel = BatchKernel(window, m, default_threads(min(n, chunk + window)))
         try:
@@ -242,8 +259,9 @@ def _compute(
                 empty_batch(min(n, chunk + window), frame=False) for _ in range(min(len(spans), 4))
             ]
             for k, ((start, stop, lead), s) in enumerate(zip(spans, reads, strict=True)):
-                rows = stop - start + lead
-                batch = kernel(s.perturbation, batch_rows(ring[k % len(ring)], 0, rows))
+                batch = kernel(
+                    s.perturbation, batch_rows(ring[k % len(ring)], 0, stop - start + lead)
+                )
                 keep = slice(lead, None)
                 t = s.t[keep]
                 if start == 0:
@@ -252,29 +270,20 @@ def _compute(
                     if float(t[0]) <= t_last:
                         raise InputError(input_path, "time not strictly increasing", f"row {start}")
                 t_last = float(t[-1])
-                k = batch.stiffness[keep]
-                valid = batch.valid[keep]
-                position = trajectory.at(t) if trajectory is not None else s.ee[keep]
-                extra = {}
-                if orientation_from == "trajectory":
-                    extra["orientation"] = trajectory.orientation_at(t)
-                elif orientation_from == "session":
-                    extra["orientation"] = s.ee_orientation[keep]
-                columns = {
-                    "stiffness": k,
+                rows = {
+                    "t": t,
+                    "stiffness": batch.stiffness[keep],
                     "axes": batch.axes[keep],
                     "rotation": batch.rotation[keep],
-                    "valid": valid,
-                    "haptic_stiffness": haptic_stiffness(k, m, h),
+                    "valid": batch.valid[keep],
                     "covariance": batch.covariance[keep],
+                    "gains": batch.gains[keep],
                 }
-                gains = batch.gains[keep]
-                if refinement is not None:
-                    columns = refinement.apply(t, columns)
-                    k, valid = columns["stiffness"], columns["valid"]
-                    gains = np.linalg.eigvalsh(k)
-                appends.put(**extra, **columns, t=t, position=position)
-                ranges.add(k, gains, valid)
+                if trajectory is None:
+                    rows["position"] = s.ee[keep]
+                if orientation_from == "session":
+                    rows["orientation"] = s.ee_orientation[keep]
+                appends.put(**rows)
                 if progress is not None:
                     progress(stop, n)
             appends.close()

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -417,14 +418,28 @@ class BackgroundAppender:
     writer's finite gate) overlap the next chunk's computation: numpy releases the GIL in
     the kernel, and the writes run meanwhile. At most ``depth`` chunks wait in the queue.
 
+    Parameters
+    ----------
+    writer : the profile being written.
+    depth : chunks that may wait in the queue.
+    prepare : run in the thread on each chunk's columns, in order, before its append:
+        the rest of a chunk's work, so that it too overlaps the next chunk's computation.
+        Returns the columns to append.
+
     An error in the thread is raised again by the next :meth:`put` or by :meth:`close`.
     """
 
-    def __init__(self, writer: ProfileWriter, depth: int = 2) -> None:
+    def __init__(
+        self,
+        writer: ProfileWriter,
+        depth: int = 2,
+        prepare: Callable[[dict[str, np.ndarray]], dict[str, np.ndarray]] | None = None,
+    ) -> None:
         import queue
         import threading
 
         self._writer = writer
+        self._prepare = prepare
         self._queue: queue.Queue[dict[str, np.ndarray] | None] = queue.Queue(maxsize=depth)
         self._error: BaseException | None = None
         self._thread = threading.Thread(target=self._run, name="profile-appends", daemon=True)
@@ -434,6 +449,8 @@ class BackgroundAppender:
         while (columns := self._queue.get()) is not None:
             if self._error is None:
                 try:
+                    if self._prepare is not None:
+                        columns = self._prepare(columns)
                     self._writer.append(**columns)
                 except BaseException as exc:  # handed to the main thread
                     self._error = exc
