@@ -192,7 +192,7 @@ def test_quaternions_are_the_table_formulation_bit_for_bit():
     (identity, half turns about the axes and diagonals, quarter turns)."""
     from scipy.spatial.transform import Rotation
 
-    from wiggle.rotations import quaternion_from_matrix, shepperd_components
+    from wiggle.rotations import SHEPPERD_WORK_ROWS, quaternion_from_matrix, shepperd_components
 
     rots = [Rotation.random(20_000, random_state=4).as_matrix()]
     axes = np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 0], [1, 0, 1], [0, 1, 1], [1, 1, 1]])
@@ -206,7 +206,9 @@ def test_quaternions_are_the_table_formulation_bit_for_bit():
     got = quaternion_from_matrix(m)
     assert got.tobytes() == want.tobytes()
     # The kernel's call: rows of a work buffer, the result into a given array.
-    work, out = np.full((11, len(m) + 3), np.nan), np.empty((4, len(m)))
+    # A buffer wider than the rows, as the kernel's last piece of a chunk has it.
+    work = np.full((SHEPPERD_WORK_ROWS, len(m) + 3), np.nan)
+    out = np.empty((4, len(m)))
     comps = [m[:, 0, 0], m[:, 1, 1], m[:, 2, 2], m[:, 0, 1], m[:, 1, 0], m[:, 0, 2], m[:, 2, 0]]
     comps += [m[:, 1, 2], m[:, 2, 1]]
     assert shepperd_components(*comps, out=out, work=work) is out

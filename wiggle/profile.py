@@ -143,7 +143,10 @@ class ProfileWriter:
         covariance: bool | None = None,
     ) -> None:
         self.path = Path(path)
-        self._f = create_hdf5(self.path)
+        # No chunk cache: rows come in large appends and are never read back, and without
+        # it HDF5 writes whole chunks straight from the arrays instead of copying them
+        # through the cache (a fifth less CPU for the writes, benchmarks/compute.py).
+        self._f = create_hdf5(self.path, rdcc_nbytes=0)
         f = self._f
         write_root_attrs(f, FORMAT, FORMAT_VERSION, info.params)
         f.attrs["source_file"] = info.source_file

@@ -46,7 +46,7 @@ def _shepperd(m: np.ndarray) -> np.ndarray:
 
 
 #: Rows of the ``work`` buffer of :func:`shepperd_components`.
-SHEPPERD_WORK_ROWS = 11
+SHEPPERD_WORK_ROWS = 20
 
 
 def shepperd_components(
@@ -79,62 +79,77 @@ def shepperd_components(
     Notes
     -----
     The pivot is the first largest of the four candidates, as ``argmax`` picks it, found
-    by three comparisons; the quaternion is built from the pivot's row of sums and
-    differences, with the same operations in the same order on every value as a gather
-    from a stacked table would make, so the bits do not depend on how it is computed.
+    by three comparisons; each component is then gathered from the pivot's row of the
+    table of candidates, sums and differences by one ``take`` on a flat index (masked
+    copies and masked ufuncs cost ten times more). Every value goes through the same
+    operations in the same order as in a gather from a stacked table, so the bits do not
+    depend on how it is computed (``tests/test_orientation.py``).
     """
     n = m00.shape[0]
     q = np.empty((4, n)) if out is None else out
-    w = np.empty((SHEPPERD_WORK_ROWS, n)) if work is None else work[:, :n]
-    cand, tr, sums = w[0:4], w[4], w[5:11]
+    buf = np.empty((SHEPPERD_WORK_ROWS, n)) if work is None else work
+    if not buf.flags.c_contiguous or buf.shape[0] < SHEPPERD_WORK_ROWS or buf.shape[1] < n:
+        raise ValueError(f"work: C-contiguous, at least ({SHEPPERD_WORK_ROWS}, {n})")
+    width = buf.shape[1]
+    w = buf[:, :n]
+    # table[c, k]: component c of 4 q_k (x, y, z, w) for pivot k; the table is symmetric.
+    table = w[0:16].reshape(4, 4, n)
+    tr = w[16]
+    pivot, index = w[17].view(np.int64), w[18].view(np.int64)
+    wins = w[19].view(np.bool_)[:n]
     np.add(m00, m11, out=tr)
     tr += m22
-    # 4 * (x^2, y^2, z^2, w^2) = 1 + 2 m_kk - trace (k = x, y, z), 1 + trace
+    # The candidates 4 * (x^2, y^2, z^2, w^2) = 1 + 2 m_kk - trace (k = x, y, z), 1 + trace
     for k, mkk in enumerate((m00, m11, m22)):
-        np.multiply(mkk, 2.0, out=cand[k])
-        cand[k] += 1.0
-        cand[k] -= tr
-    np.add(tr, 1.0, out=cand[3])
+        cand = table[k, k]
+        np.multiply(mkk, 2.0, out=cand)
+        cand += 1.0
+        cand -= tr
+    np.add(tr, 1.0, out=table[3, 3])
     # Sums and differences of the off-diagonal pairs: 4xy = m01 + m10, 4wx = m21 - m12, ...
-    s01, s02, s12, d21, d02, d10 = sums
-    np.add(m01, m10, out=s01)
-    np.add(m02, m20, out=s02)
-    np.add(m12, m21, out=s12)
-    np.subtract(m21, m12, out=d21)
-    np.subtract(m02, m20, out=d02)
-    np.subtract(m10, m01, out=d10)
-    # Row k: 4 * q_k * (x, y, z, w) for pivot k (the table is symmetric).
-    rows = (
-        (cand[0], s01, s02, d21),
-        (s01, cand[1], s12, d02),
-        (s02, s12, cand[2], d10),
-        (d21, d02, d10, cand[3]),
-    )
-    for c in range(4):
-        np.copyto(q[c], rows[0][c])
-    top = tr  # the trace is no longer needed: the running largest candidate
-    np.copyto(top, cand[0])
-    wins = np.empty(n, dtype=bool)
+    for (i, j), a, b, op in (
+        ((0, 1), m01, m10, np.add),
+        ((0, 2), m02, m20, np.add),
+        ((1, 2), m12, m21, np.add),
+        ((0, 3), m21, m12, np.subtract),
+        ((1, 3), m02, m20, np.subtract),
+        ((2, 3), m10, m01, np.subtract),
+    ):
+        op(a, b, out=table[i, j])
+        np.copyto(table[j, i], table[i, j])
+    top = tr  # the trace is spent: the running largest candidate
+    np.copyto(top, table[0, 0])
+    pivot[:] = 0
     for k in (1, 2, 3):
-        # Strictly larger: a tie keeps the earlier pivot, as argmax does.
-        np.greater(cand[k], top, out=wins)
-        np.maximum(top, cand[k], out=top)
-        for c in range(4):
-            np.copyto(q[c], rows[k][c], where=wins)
+        # Strictly larger: a tie keeps the earlier pivot, as argmax does. A candidate that
+        # wins is larger than all before it, so the pivot is the last one to win.
+        np.greater(table[k, k], top, out=wins)
+        np.maximum(top, table[k, k], out=top)
+        np.multiply(wins, k, out=index)
+        np.maximum(pivot, index, out=pivot)
+    # Row k of table[c] is row 4c + k of the buffer: a flat index into its rows 4c..4c+3.
+    np.multiply(pivot, width, out=index)
+    index += np.arange(n)
+    flat = buf.reshape(-1)
+    for c in range(4):
+        # In range by construction (pivot in 0..3), so no bounds checks ("clip").
+        flat[4 * c * width : (4 * c + 4) * width].take(index, out=q[c], mode="clip")
     half = top
     np.sqrt(top, out=half)
     np.divide(0.5, half, out=half)  # 1 / (4 * the pivot component), the pivot >= 1/2
     q *= half
-    norm = cand[0]  # the candidates are spent
+    norm, square, sign = table[0, 0], table[0, 1], table[0, 2]  # the table is spent
     np.multiply(q[0], q[0], out=norm)
-    square = cand[1]
     for c in (1, 2, 3):
         np.multiply(q[c], q[c], out=square)
         norm += square
     np.sqrt(norm, out=norm)
     q /= norm
+    # w >= 0 (-q is the same rotation): times -1 where w < 0, times 1 elsewhere.
     np.less(q[3], 0.0, out=wins)
-    np.negative(q, out=q, where=wins)  # w >= 0 (-q is the same rotation)
+    np.multiply(wins, -2.0, out=sign)
+    sign += 1.0
+    q *= sign
     return q
 
 
