@@ -37,6 +37,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from wiggle import h5format
 from wiggle.compute import CHUNK_SAMPLES, compute_profile
 from wiggle.method import LiveStiffness, default_threads, stiffness_batch
 from wiggle.params import Params
@@ -156,19 +157,16 @@ def main() -> None:
         write_session(src, session, params)
         out = Path(tmp) / "bench-profile.h5"
 
-        def end_to_end() -> None:
-            out.unlink(missing_ok=True)  # freeing the old file's blocks is not compute's work
-            compute_profile(src, out)
-
-        def floor() -> None:
-            out.unlink(missing_ok=True)
-            io_floor(src, out, n)
-
-        # Interleaved, so that both see the same state of the (shared, noisy) machine.
+        # Interleaved, so that both see the same state of the (shared, noisy) machine. The
+        # previous output is deleted before the clock starts: freeing its blocks is not
+        # the work of either (and timed, it would add the same constant to both).
         t_e2e_runs, t_floor_runs = [], []
         for _ in range(args.repeat):
-            t_floor_runs.append(median_time(floor, 1))
-            t_e2e_runs.append(median_time(end_to_end, 1))
+            out.unlink(missing_ok=True)
+            t_floor_runs.append(median_time(lambda: io_floor(src, out, n), 1))
+            out.unlink(missing_ok=True)
+            h5format._HEAPS_CHECKED.clear()  # as in a fresh process: the input is checked
+            t_e2e_runs.append(median_time(lambda: compute_profile(src, out), 1))
         t_e2e, t_floor = statistics.median(t_e2e_runs), statistics.median(t_floor_runs)
 
     us = 1e6
@@ -252,35 +250,41 @@ def stages(p: np.ndarray, window: int, params: Params, repeat: int) -> None:
 
 
 def io_floor(src: Path, out: Path, n: int, chunk: int = CHUNK_SAMPLES) -> None:
-    """Read what compute reads, write what it writes, and nothing else (see the docstring)."""
+    """Read what compute reads, write what it writes, and nothing else (see the docstring).
+
+    The output is made as ``ProfileWriter`` makes it: a new file (not a truncated one),
+    no chunk cache, the same datasets, dtypes and chunks, written from contiguous arrays
+    (compute's rows are contiguous slices of its buffers) chunk by chunk.
+    """
     import h5py
 
-    with h5py.File(src, "r") as f, h5py.File(out, "w") as g:
-        columns = [("t", ()), ("position", (3,)), ("stiffness", (3, 3)), ("axes", (3,))]
-        columns += [("rotation", (4,)), ("valid", ()), ("haptic_stiffness", (3, 3))]
-        columns += [("covariance", (3, 3))]
+    columns = [("t", ()), ("position", (3,)), ("stiffness", (3, 3)), ("axes", (3,))]
+    columns += [("rotation", (4,)), ("valid", ()), ("haptic_stiffness", (3, 3))]
+    columns += [("covariance", (3, 3))]
+    # Profile-sized values, made once outside the loop (their contents are not timed).
+    rows = min(n, chunk)
+    blocks = {
+        name: np.ones((rows, *tail), dtype=bool if name == "valid" else np.float64)
+        for name, tail in columns
+    }
+    with h5py.File(src, "r") as f, h5py.File(out, "w", rdcc_nbytes=0) as g:
         ds = {
             name: g.create_dataset(
                 name,
-                (n, *tail),
-                dtype="bool" if name == "valid" else "f8",
+                (0, *tail),
+                dtype=blocks[name].dtype,
+                maxshape=(None, *tail),
                 chunks=(PROFILE_CHUNK_ROWS, *tail),
             )
             for name, tail in columns
         }
         for lo in range(0, n, chunk):
             hi = min(lo + chunk, n)
-            t = f["samples/t"][lo:hi]
-            marker = f["samples/marker"][lo:hi]
-            ee = f["samples/ee"][lo:hi]
-            blocks = {"t": t, "position": ee, "axes": marker, "valid": t > 0}
-            for name, tail in columns:
-                a = blocks.get(name)
-                if a is None:  # profile-sized values, made without work worth timing
-                    a = np.broadcast_to(
-                        marker[:, :1, None] if tail == (3, 3) else marker[:, :1], (hi - lo, *tail)
-                    )
-                ds[name][lo:hi] = a
+            for name in ("t", "marker", "ee"):
+                f["samples/" + name][lo:hi]
+            for name, d in ds.items():
+                d.resize(hi, axis=0)
+                d[lo:hi] = blocks[name][: hi - lo]
 
 
 def write_big_session(path: Path, n: int, params: Params, chunk: int = 1 << 18) -> None:

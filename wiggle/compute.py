@@ -244,7 +244,11 @@ def _compute(
 
         appends = BackgroundAppender(writer, prepare=finish_rows)
         reads: _ReadAhead | None = None
-        kernel = BatchKernel(window, m, default_threads(min(n, chunk + window)))
+        # One CPU is left to the read-ahead, append and hash threads: beside the kernel they
+        # need about a core's worth (0.38 CPU-s on 1e6 samples against the kernel's 0.3 s),
+        # and on two cores a second kernel thread only made every thread wait for the
+        # others (end to end 0.52 s with it, 0.47 s without; benchmarks/compute.py).
+        kernel = BatchKernel(window, m, default_threads(min(n, chunk + window), spare=1))
         try:
             fields = ("ee_orientation",) if orientation_from else ()
             spans = [

@@ -225,7 +225,13 @@ def _check_global_heaps(path: Path) -> None:
     end (written at close), so the first and last ``_HEAP_SCAN_BYTES`` are searched: a
     bounded cost whatever the file's size.
     """
-    size = path.stat().st_size
+    st = path.stat()
+    size = st.st_size
+    # The same file, unchanged, is checked once per process (compute opens its input to
+    # sniff the format, then to read it): the file's identity and its change times.
+    identity = (st.st_dev, st.st_ino, size, st.st_mtime_ns, st.st_ctime_ns)
+    if identity in _HEAPS_CHECKED:
+        return
     with path.open("rb") as fh:
         head = fh.read(_HEAP_SCAN_BYTES)
         if size > 2 * _HEAP_SCAN_BYTES:
@@ -243,6 +249,13 @@ def _check_global_heaps(path: Path) -> None:
                     path, f"damaged HDF5 file (global heap at byte {base + start}: {problem})"
                 )
             start = data.find(b"GCOL", start + 4)
+    if len(_HEAPS_CHECKED) >= 64:
+        _HEAPS_CHECKED.clear()
+    _HEAPS_CHECKED.add(identity)
+
+
+#: Files whose global heaps passed :func:`_check_global_heaps` (see there).
+_HEAPS_CHECKED: set[tuple[int, ...]] = set()
 
 
 def _heap_problem(data: bytes, start: int) -> str:
@@ -425,12 +438,14 @@ def check_finite(
     """InputError naming the first row with a NaN or Inf (or a magnitude above ``limit``)."""
     if values.size == 0:
         return
-    # Fast path, one pass and no temporary: a sum is NaN or Inf if any value is (or if
-    # finite values overflow it, which the exact check below then clears). Rows are
-    # located only on failure.
-    if math.isfinite(float(values.sum())) and (
-        limit is None or max(-float(values.min()), float(values.max())) <= limit
-    ):
+    # Fast path, no temporary, rows located only on failure. With a limit, the extremes
+    # (NaN propagates through them and fails the comparisons; an Inf exceeds any limit);
+    # without one, a sum, which is NaN or Inf if any value is (or if finite values
+    # overflow it, which the exact check below then clears).
+    if limit is not None:
+        if -float(values.min()) <= limit and float(values.max()) <= limit:
+            return
+    elif math.isfinite(float(values.sum())):
         return
     flat = values.reshape(len(values), -1)
     bad = ~np.isfinite(flat).all(axis=1)
@@ -452,10 +467,11 @@ def check_increasing(
     t: np.ndarray, path: Path, name: str, offset: int = 0, previous: float | None = None
 ) -> None:
     """InputError naming the first row where time does not strictly increase."""
-    if previous is not None:
-        t = np.concatenate([[previous], t])
-        offset -= 1
-    bad = np.diff(t) <= 0
-    if bad.any():
-        row = offset + int(np.argmax(bad)) + 1
-        raise InputError(path, "time not strictly increasing", f"dataset {name}, row {row}")
+    if previous is not None and len(t) and not t[0] > previous:  # NaN fails too
+        raise InputError(path, "time not strictly increasing", f"dataset {name}, row {offset}")
+    steps = np.diff(t)
+    if not len(steps) or steps.min() > 0:  # a NaN step fails the comparison
+        return
+    bad = ~(steps > 0)
+    row = offset + int(np.argmax(bad)) + 1
+    raise InputError(path, "time not strictly increasing", f"dataset {name}, row {row}")

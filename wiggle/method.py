@@ -39,13 +39,14 @@ PIECE_ROWS = 1 << 15
 MIN_ROWS_PER_THREAD = PIECE_ROWS
 
 
-def default_threads(n: int) -> int:
-    """Threads for ``n`` rows: the CPUs this process may use, one per piece at most."""
+def default_threads(n: int, spare: int = 0) -> int:
+    """Threads for ``n`` rows: the CPUs this process may use less ``spare`` (kept for other
+    work, such as ``compute``'s reads, writes and hash), at least one; one per piece at most."""
     try:
         cpus = len(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux
         cpus = os.cpu_count() or 1
-    return max(1, min(cpus, n // MIN_ROWS_PER_THREAD))
+    return max(1, min(cpus - spare, n // MIN_ROWS_PER_THREAD))
 
 
 def stiffness_batch(

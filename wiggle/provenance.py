@@ -48,6 +48,7 @@ class FileHash:
         self._thread.start()
 
     def _run(self) -> None:
+        _lower_this_threads_priority()
         try:
             h = hashlib.sha256()
             with open(self._path, "rb") as f:
@@ -69,6 +70,22 @@ class FileHash:
     def cancel(self) -> None:
         """Stop reading (the result is then unavailable)."""
         self._stop.set()
+
+
+def _lower_this_threads_priority() -> None:
+    """Nice this thread as far as it goes (Linux: a thread is a task with its own nice).
+
+    The hash is wanted only when the work beside it ends, and on two cores it would take
+    a third of each from the threads on the critical path (compute's kernel, reads and
+    writes); at the lowest priority it runs in the time they leave.
+    """
+    import os
+    import threading
+
+    try:
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 19)
+    except (AttributeError, OSError):  # not Linux, or not permitted: full priority, slower
+        pass
 
 
 def source(
