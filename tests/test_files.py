@@ -5,6 +5,8 @@ from __future__ import annotations
 import datetime as dt
 import hashlib
 import json
+import os
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -452,3 +454,105 @@ def test_trials_from_events_pairs_by_trial_number():
         (1, 1.0, 2.0, "b"),
         (0, 0.0, 3.0, "a"),
     ]
+
+
+# --------------------------------------------------------------------------------------
+# Checks and creation helpers shared by the readers and writers
+# --------------------------------------------------------------------------------------
+
+
+def _first_not_increasing(t, previous):
+    """The straightforward rule: the first row i with t[i] <= the time before it (NaN too)."""
+    before = previous
+    for i, x in enumerate(t):
+        if before is not None and not x > before:
+            return i
+        before = x
+    return None
+
+
+@pytest.mark.parametrize("previous", [None, 0.5, 1.0, np.nan])
+@pytest.mark.parametrize(
+    "t",
+    [
+        [1.0, 2.0, 3.0, 4.0],
+        [1.0, 2.0, 2.0, 4.0],
+        [1.0, 3.0, 2.0, 4.0],
+        [1.0, np.nan, 3.0, 4.0],
+        [1.0, 2.0, 3.0, np.nan],
+        [2.0],
+        [],
+    ],
+)
+def test_time_order_check_names_the_first_bad_row(t, previous):
+    from wiggle.h5format import check_increasing
+
+    t = np.array(t, dtype=float)
+    want = _first_not_increasing(t, previous)
+    if previous is not None and np.isnan(previous):
+        want = 0 if len(t) else None  # nothing is after a NaN
+    if want is None:
+        check_increasing(t, Path("f.h5"), "/samples/t", 100, previous)
+        return
+    with pytest.raises(InputError, match=rf"dataset /samples/t, row {100 + want}\b"):
+        check_increasing(t, Path("f.h5"), "/samples/t", 100, previous)
+
+
+def _first_bad_row(values, limit):
+    """The straightforward rule: the first row with a NaN or Inf; if none, the first row
+    with a magnitude beyond the limit."""
+    for i, row in enumerate(values):
+        if not np.isfinite(row).all():
+            return i
+    for i, row in enumerate(values):
+        if limit is not None and (np.abs(row) > limit).any():
+            return i
+    return None
+
+
+@pytest.mark.parametrize("limit", [None, 10.0])
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf, 11.0, -11.0, 1e308])
+@pytest.mark.parametrize("early", [2.0, 1e308])
+def test_finite_check_names_the_first_bad_row(limit, bad, early):
+    """Two 1e308 overflow a sum to Inf though every value is finite: only the exact check
+    may decide then."""
+    from wiggle.h5format import check_finite
+
+    values = np.ones((50, 3))
+    values[7, 2] = early
+    values[31, 1] = bad
+    want = _first_bad_row(values, limit)
+    if want is None:
+        check_finite(values, Path("f.h5"), "/x", 0, limit)
+        return
+    with pytest.raises(InputError, match=rf"dataset /x, row {want}\b"):
+        check_finite(values, Path("f.h5"), "/x", 0, limit)
+
+
+def test_hdf5_outputs_are_created_afresh_over_a_reserved_name(tmp_path):
+    """An empty file reserved for an output (temporary_beside) is replaced by a new file,
+    not truncated (ext4 flushes a truncated-and-rewritten file on close); any other
+    existing file is overwritten as by h5py's "w"."""
+    from wiggle.h5format import create_hdf5
+    from wiggle.output import temporary_beside
+
+    tmp = temporary_beside(tmp_path / "p.h5")
+    reserved = tmp.stat()
+    held = os.open(tmp, os.O_RDONLY)  # the reserved file, kept alive to look at afterwards
+    try:
+        with create_hdf5(tmp) as f:
+            f["x"] = np.arange(3)
+        # Truncated and rewritten, the reserved file itself would hold the HDF5 file now.
+        assert os.fstat(held).st_size == 0
+        assert os.fstat(held).st_ino != tmp.stat().st_ino
+    finally:
+        os.close(held)
+    assert tmp.stat().st_mode == reserved.st_mode  # the mode an output gets, kept
+    with h5py.File(tmp, "r") as f:
+        np.testing.assert_array_equal(f["x"][()], np.arange(3))
+    other = tmp_path / "old.h5"
+    other.write_bytes(b"not empty")
+    with create_hdf5(other) as f:
+        f["y"] = 1.0
+    with h5py.File(other, "r") as f:
+        assert float(f["y"][()]) == 1.0

@@ -435,7 +435,8 @@ def check_unit_quaternions(
 def check_finite(
     values: np.ndarray, path: Path, name: str, offset: int = 0, limit: float | None = None
 ) -> None:
-    """InputError naming the first row with a NaN or Inf (or a magnitude above ``limit``)."""
+    """InputError naming the first row with a NaN or Inf; if there is none, the first row
+    with a magnitude above ``limit``."""
     if values.size == 0:
         return
     # Fast path, no temporary, rows located only on failure. With a limit, the extremes
@@ -445,8 +446,10 @@ def check_finite(
     if limit is not None:
         if -float(values.min()) <= limit and float(values.max()) <= limit:
             return
-    elif math.isfinite(float(values.sum())):
-        return
+    else:
+        with np.errstate(over="ignore"):  # an overflow is cleared below
+            if math.isfinite(float(values.sum())):
+                return
     flat = values.reshape(len(values), -1)
     bad = ~np.isfinite(flat).all(axis=1)
     if bad.any():
