@@ -26,6 +26,7 @@ Times are medians over ``--repeat`` runs; ratios are baseline time / our time.
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import subprocess
 import sys
@@ -160,14 +161,17 @@ def main() -> None:
         # Interleaved, so that both see the same state of the (shared, noisy) machine. The
         # previous output is deleted before the clock starts: freeing its blocks is not
         # the work of either (and timed, it would add the same constant to both).
-        t_e2e_runs, t_floor_runs = [], []
+        t_e2e_runs, t_floor_runs, t_cached_runs = [], [], []
         for _ in range(args.repeat):
             out.unlink(missing_ok=True)
             t_floor_runs.append(median_time(lambda: io_floor(src, out, n), 1))
             out.unlink(missing_ok=True)
+            t_cached_runs.append(median_time(lambda: io_floor(src, out, n, chunk_cache=True), 1))
+            out.unlink(missing_ok=True)
             h5format._HEAPS_CHECKED.clear()  # as in a fresh process: the input is checked
             t_e2e_runs.append(median_time(lambda: compute_profile(src, out), 1))
         t_e2e, t_floor = statistics.median(t_e2e_runs), statistics.median(t_floor_runs)
+        t_cached = statistics.median(t_cached_runs)
 
     us = 1e6
     print(
@@ -181,6 +185,7 @@ def main() -> None:
         ("kernel, 1 thread", t_kernel1, t_kernel1 / n),
         ("end to end (compute_profile)", t_e2e, t_e2e / n),
         ("I/O floor (h5py read + write)", t_floor, t_floor / n),
+        ("  the same with h5py's chunk cache", t_cached, t_cached / n),
     ]
     for name, total, per in rows:
         print(
@@ -189,7 +194,8 @@ def main() -> None:
     print(f"{'streaming (LiveStiffness.push)':34s}{'':10s}{t_stream_per * us:12.3f}")
     print(
         f"end to end = {t_e2e / t_floor:.2f} x the I/O floor "
-        f"(medians of {args.repeat} interleaved runs; goal <= 2.5 x); kernel with quaternions "
+        f"(medians of {args.repeat} interleaved runs; goal <= 2.5 x), "
+        f"{t_e2e / t_cached:.2f} x the floor written with h5py's chunk cache; kernel with quaternions "
         f"{t_kernel / n * 1e9:.0f} ns/sample ({default_threads(n)} threads), "
         f"{t_kernel1 / n * 1e9:.0f} ns/sample (1 thread)"
     )
@@ -200,16 +206,52 @@ def main() -> None:
         rss(args.rss_samples, params)
 
 
+def quaternions_by_table(m: np.ndarray) -> np.ndarray:
+    """Shepperd's method as first written (argmax pivot, gather from a stacked table), as
+    a separate pass over (N, 3, 3) frames: the baseline of the in-place version."""
+    m00, m11, m22 = m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]
+    tr = m00 + m11 + m22
+    cand = np.stack([1.0 + 2.0 * m00 - tr, 1.0 + 2.0 * m11 - tr, 1.0 + 2.0 * m22 - tr, 1.0 + tr])
+    pivot = np.argmax(cand, axis=0)
+    half = 0.5 / np.sqrt(np.take_along_axis(cand, pivot[None], axis=0)[0])
+    s01, s02, s12 = m[:, 0, 1] + m[:, 1, 0], m[:, 0, 2] + m[:, 2, 0], m[:, 1, 2] + m[:, 2, 1]
+    d21, d02, d10 = m[:, 2, 1] - m[:, 1, 2], m[:, 0, 2] - m[:, 2, 0], m[:, 1, 0] - m[:, 0, 1]
+    table = np.stack(
+        [
+            np.stack([cand[0], s01, s02, d21]),
+            np.stack([s01, cand[1], s12, d02]),
+            np.stack([s02, s12, cand[2], d10]),
+            np.stack([d21, d02, d10, cand[3]]),
+        ]
+    )
+    q = np.take_along_axis(table, pivot[None, None, :], axis=0)[0] * half
+    q /= np.sqrt((q * q).sum(axis=0))
+    q *= np.where(q[3] < 0.0, -1.0, 1.0)
+    return q.T
+
+
 def stages(p: np.ndarray, window: int, params: Params, repeat: int) -> None:
     """The passes issue 17 moved or changed, each timed alone on the same rows (medians):
     what the end-to-end path paid before, and what it pays now."""
+    from wiggle.compute import _ValidRanges
     from wiggle.haptics import haptic_stiffness
     from wiggle.provenance import file_sha256
-    from wiggle.rotations import quaternion_from_matrix
+    from wiggle.rotations import SHEPPERD_WORK_ROWS, shepperd_components
 
     n = len(p)
     batch = stiffness_batch(p, window, params.method)
     cols = [batch.stiffness, batch.axes, batch.rotation, batch.covariance, batch.frame]
+    f = np.ascontiguousarray(batch.frame.transpose(1, 2, 0))  # component-major, as in the kernel
+    piece = 1 << 15
+    q_out, work = np.empty((4, piece)), np.empty((SHEPPERD_WORK_ROWS, piece))
+
+    def quaternions_now() -> None:  # in the kernel's buffers, piece by piece
+        for lo in range(0, n, piece):
+            r = f[:, :, lo : lo + piece]
+            shepperd_components(
+                r[0, 0], r[1, 1], r[2, 2], r[0, 1], r[1, 0], r[0, 2], r[2, 0], r[1, 2], r[2, 1],
+                out=q_out[:, : r.shape[2]], work=work,
+            )  # fmt: skip
 
     def finite_before() -> None:  # np.isfinite(...).all() per column (a bool temporary each)
         for c in cols:
@@ -219,42 +261,90 @@ def stages(p: np.ndarray, window: int, params: Params, repeat: int) -> None:
         for c in cols:
             np.isfinite(c.sum())
 
+    chunk = CHUNK_SAMPLES
+
+    def ranges_before() -> None:  # the valid rows gathered, then reduced
+        for lo in range(0, n, chunk):
+            k, g, v = (a[lo : lo + chunk] for a in (batch.stiffness, batch.gains, batch.valid))
+            diag = np.diagonal(k, axis1=1, axis2=2)[v]
+            diag.min(axis=0), diag.max(axis=0), g[v].min(), g[v].max(), int(v.sum())
+
+    def ranges_now() -> None:
+        r = _ValidRanges()
+        for lo in range(0, n, chunk):
+            r.add(*(a[lo : lo + chunk] for a in (batch.stiffness, batch.gains, batch.valid)))
+
     with tempfile.TemporaryDirectory() as tmp:
-        f = Path(tmp) / "hash-me"
-        f.write_bytes(np.random.default_rng(3).bytes(180 * n))  # a session's size per sample
-        t_hash = median_time(lambda: file_sha256(f), repeat)
+        path = Path(tmp) / "hash-me"
+        path.write_bytes(np.random.default_rng(3).bytes(180 * n))  # a session's size per sample
+        t_hash = median_time(lambda: file_sha256(path), repeat)
+        t_close_trunc, t_close_new = profile_file_close(Path(tmp), 305 * n, repeat)
     rows = [
         (
-            "quaternions, separate pass (before)",
-            median_time(lambda: quaternion_from_matrix(batch.frame), repeat),
-            "now in the kernel's pass",
+            "quaternions, table gather, separate pass (before)",
+            median_time(lambda: quaternions_by_table(batch.frame), repeat),
+            "",
         ),
+        ("quaternions, in place (now)", median_time(quaternions_now, repeat), "in the kernel"),
         (
             "input SHA-256, 180 B/sample (before: in line)",
             t_hash,
-            "now in a thread beside the compute",
+            "now in a thread of its own, lowest priority",
         ),
         ("finite checks, isfinite().all() (before)", median_time(finite_before, repeat), ""),
-        ("finite checks, sum (now)", median_time(finite_now, repeat), ""),
+        ("finite checks, sum (now)", median_time(finite_now, repeat), "in the append thread"),
+        ("summary ranges, valid rows gathered (before)", median_time(ranges_before, repeat), ""),
+        ("summary ranges, strided where= (now)", median_time(ranges_now, repeat), "append thread"),
         (
             "haptic stiffness (unchanged)",
             median_time(
                 lambda: haptic_stiffness(batch.stiffness, params.method, params.haptic), repeat
             ),
-            "in line",
+            "now in the append thread",
         ),
+        ("profile close, truncated temporary (before)", t_close_trunc, "ext4 flushes it"),
+        ("profile close, created afresh (now)", t_close_new, ""),
     ]
     print("stages, each alone:")
     for name, total, note in rows:
-        print(f"  {name:48s}{total:8.3f} s {total / n * 1e9:7.0f} ns/sample  {note}")
+        print(f"  {name:50s}{total:8.3f} s {total / n * 1e9:7.0f} ns/sample  {note}")
 
 
-def io_floor(src: Path, out: Path, n: int, chunk: int = CHUNK_SAMPLES) -> None:
+def profile_file_close(tmp: Path, size: int, repeat: int) -> tuple[float, float]:
+    """close() of a file of ``size`` bytes just written, when it was an empty file opened
+    with O_TRUNC (h5py's "w" on the reserved temporary, before) and when created anew
+    (now). ext4 flushes the first on close (auto_da_alloc)."""
+    block = np.ones(1 << 20, dtype=np.uint8)
+    path = tmp / "close-me"
+
+    def write_and_close(truncate: bool) -> float:
+        path.unlink(missing_ok=True)
+        if truncate:
+            os.close(os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644))
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        for off in range(0, size, block.size):
+            os.pwrite(fd, block, off)
+        t0 = time.perf_counter()
+        os.close(fd)
+        return time.perf_counter() - t0
+
+    closes: dict[bool, list[float]] = {True: [], False: []}
+    for _ in range(repeat):  # interleaved
+        for truncate in (True, False):
+            closes[truncate].append(write_and_close(truncate))
+    path.unlink(missing_ok=True)
+    return statistics.median(closes[True]), statistics.median(closes[False])
+
+
+def io_floor(
+    src: Path, out: Path, n: int, chunk: int = CHUNK_SAMPLES, chunk_cache: bool = False
+) -> None:
     """Read what compute reads, write what it writes, and nothing else (see the docstring).
 
     The output is made as ``ProfileWriter`` makes it: a new file (not a truncated one),
     no chunk cache, the same datasets, dtypes and chunks, written from contiguous arrays
-    (compute's rows are contiguous slices of its buffers) chunk by chunk.
+    (compute's rows are contiguous slices of its buffers) chunk by chunk. With
+    ``chunk_cache``, with h5py's default chunk cache instead (how issue 17 measured it).
     """
     import h5py
 
@@ -267,7 +357,8 @@ def io_floor(src: Path, out: Path, n: int, chunk: int = CHUNK_SAMPLES) -> None:
         name: np.ones((rows, *tail), dtype=bool if name == "valid" else np.float64)
         for name, tail in columns
     }
-    with h5py.File(src, "r") as f, h5py.File(out, "w", rdcc_nbytes=0) as g:
+    cache = {} if chunk_cache else {"rdcc_nbytes": 0}
+    with h5py.File(src, "r") as f, h5py.File(out, "w", **cache) as g:
         ds = {
             name: g.create_dataset(
                 name,
