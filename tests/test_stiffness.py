@@ -406,3 +406,27 @@ def test_the_kernel_quaternions_are_those_of_its_frames_bit_for_bit():
     want = Rotation.from_matrix(batch.frame).as_quat()
     want *= np.where(want[:, 3:] < 0, -1.0, 1.0)
     np.testing.assert_allclose(batch.rotation, want, atol=1e-12)
+
+
+@pytest.mark.parametrize("from_row", [0, 1, 99, 100])
+def test_the_kernel_leaves_the_rows_before_from_row_and_computes_the_rest_the_same(from_row):
+    """compute discards a chunk's lead rows (the window before it), so the kernel need not
+    compute them; the rows it does compute are the same bits as with every row."""
+    from wiggle.method import BatchKernel
+    from wiggle.stiffness import empty_batch
+
+    rng = np.random.default_rng(11)
+    p = rng.normal(scale=[0.2, 0.1, 0.05], size=(3000, 3))
+    with BatchKernel(100, M, 1, piece_rows=700) as kernel:
+        full = kernel(p, empty_batch(len(p)))
+        out = empty_batch(len(p))
+        for a in (out.stiffness, out.axes, out.gains, out.covariance, out.rotation, out.frame):
+            a[...] = np.nan
+        kernel(p, out, from_row=from_row)
+    for name in ("stiffness", "axes", "gains", "covariance", "rotation", "frame", "valid"):
+        got, want = getattr(out, name), getattr(full, name)
+        assert got[from_row:].tobytes() == want[from_row:].tobytes(), name
+        if name != "valid":
+            assert np.isnan(got[:from_row]).all(), name
+    with pytest.raises(ValueError, match="from_row"):
+        BatchKernel(100, M, 1)(p, empty_batch(len(p)), from_row=101)

@@ -255,16 +255,23 @@ def _compute(
                 (start, min(start + chunk, n), window if start else 0)
                 for start in range(0, n, chunk)
             ]
-            reads = _ReadAhead(lambda a, b: source.read(a, b, fields=fields), spans)
+
+            def read(start: int, stop: int) -> tuple[Samples, np.ndarray]:
+                # The perturbations too, in the read-ahead thread: off the kernel's path.
+                samples = source.read(start, stop, fields=fields)
+                return samples, samples.perturbation
+
+            reads = _ReadAhead(read, spans)
             # Output buffers in a ring, reused chunk after chunk (no fresh pages): a chunk's
             # rows are in the append queue (2), being appended (1) or being computed (1).
             # No frames: the profile stores them as quaternions.
             ring = [
                 empty_batch(min(n, chunk + window), frame=False) for _ in range(min(len(spans), 4))
             ]
-            for k, ((start, stop, lead), s) in enumerate(zip(spans, reads, strict=True)):
+            for k, ((start, stop, lead), (s, p)) in enumerate(zip(spans, reads, strict=True)):
+                # The lead rows (the window before the chunk) are discarded: not computed.
                 batch = kernel(
-                    s.perturbation, batch_rows(ring[k % len(ring)], 0, stop - start + lead)
+                    p, batch_rows(ring[k % len(ring)], 0, stop - start + lead), from_row=lead
                 )
                 keep = slice(lead, None)
                 t = s.t[keep]
@@ -410,14 +417,12 @@ class _ReadAhead:
     the caller computes the one before (h5py's reads overlap numpy's work, which releases
     the GIL). One chunk ahead at most; an error is raised where its chunk would come."""
 
-    def __init__(
-        self, read: Callable[[int, int], Samples], spans: list[tuple[int, int, int]]
-    ) -> None:
+    def __init__(self, read: Callable[[int, int], Any], spans: list[tuple[int, int, int]]) -> None:
         import queue
         import threading
 
         self._read, self._spans = read, spans
-        self._queue: queue.Queue[tuple[Samples | None, BaseException | None]] = queue.Queue(1)
+        self._queue: queue.Queue[tuple[Any, BaseException | None]] = queue.Queue(1)
         self._stopped = threading.Event()
         self._thread = threading.Thread(target=self._run, name="session-read-ahead", daemon=True)
         self._thread.start()
@@ -427,7 +432,7 @@ class _ReadAhead:
             if self._stopped.is_set():
                 return
             try:
-                item: tuple[Samples | None, BaseException | None] = (
+                item: tuple[Any, BaseException | None] = (
                     self._read(start - lead, stop),
                     None,
                 )

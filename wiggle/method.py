@@ -137,22 +137,31 @@ class BatchKernel:
             self._scratch[slot] = have
         return have
 
-    def __call__(self, p: np.ndarray, out: StiffnessBatch) -> StiffnessBatch:
+    def __call__(self, p: np.ndarray, out: StiffnessBatch, from_row: int = 0) -> StiffnessBatch:
         """The method on (N, 3) perturbations ``p`` (m), written into ``out`` (N rows,
-        C-contiguous, e.g. :func:`~wiggle.stiffness.batch_rows` of a reused batch)."""
+        C-contiguous, e.g. :func:`~wiggle.stiffness.batch_rows` of a reused batch).
+
+        Rows before ``from_row`` (at most L) are not written: a caller whose chunk starts
+        with the L samples before it (to complete the windows at its start) discards
+        them. The other rows are the same bits either way.
+        """
         p = np.asarray(p, dtype=np.float64)
         n = p.shape[0]
         L, method, step = self.window, self.method, self.step
-        fill_warm_up(batch_rows(out, 0, min(L - 1, n)), method)
+        if not 0 <= from_row <= L:
+            raise ValueError(f"from_row must be in [0, {L}], got {from_row}")
+        if from_row < L - 1:
+            fill_warm_up(batch_rows(out, from_row, min(L - 1, n)), method)
         if n < L:
             return out
         # Row L-1 (the first full window) is block 0 alone; pieces of whole blocks follow it.
         starts = list(range(L, n, step))
-        first = np.empty((6, 1))
-        first[:, 0] = first_window_covariance(p[:L])
-        stiffness_from_components(
-            first, method, np.empty((WORK_ROWS, 1)), batch_rows(out, L - 1, L)
-        )
+        if from_row < L:
+            first = np.empty((6, 1))
+            first[:, 0] = first_window_covariance(p[:L])
+            stiffness_from_components(
+                first, method, np.empty((WORK_ROWS, 1)), batch_rows(out, L - 1, L)
+            )
         if not starts:
             return out
         threads = min(self.threads, len(starts)) if self._pool is not None else 1
