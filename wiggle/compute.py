@@ -22,7 +22,7 @@ from wiggle.csv_import import Trajectory, load_csv_session
 from wiggle.errors import InputError
 from wiggle.h5format import input_file, sniff_format
 from wiggle.haptics import haptic_stiffness
-from wiggle.method import BatchKernel, default_threads
+from wiggle.method import BatchKernel, default_threads, piece_step
 from wiggle.output import atomic_output, check_output
 from wiggle.params import Params
 from wiggle.profile import BackgroundAppender, Profile, ProfileInfo, ProfileWriter, read_profile
@@ -32,8 +32,9 @@ from wiggle.session import FORMAT as SESSION_FORMAT
 from wiggle.session import Samples, Session, SessionReader, trials_from_events
 from wiggle.stiffness import batch_rows, empty_batch
 
-#: Rows per chunk, rounded down to a whole number of windows: two of the kernel's pieces
-#: (one per thread), while a chunk's arrays, about 1 kB a row in all, stay near 70 MB.
+#: Rows per chunk, rounded down to a whole number of the kernel's pieces (of windows, for
+#: smaller chunks): two pieces, while a chunk's arrays, about 1 kB a row in all, stay
+#: near 70 MB.
 CHUNK_SAMPLES = 1 << 16
 
 ProgressCallback = Callable[[int, int], None]
@@ -185,7 +186,9 @@ def _compute(
             f"{n} samples, fewer than one window ({window} samples = {params.method.window_s:g} s at {rate:g} Hz)",
         )
     warnings = list(source.warnings) + warnings_rate
-    chunk = max(1, chunk_samples // window) * window
+    # Whole pieces of the kernel if the chunk holds one, else whole windows.
+    unit = piece_step(window) if chunk_samples >= piece_step(window) else window
+    chunk = max(1, chunk_samples // unit) * unit
     m, h = params.method, params.haptic
     sha256 = ""  # filled in when the profile is finished (see below)
     arguments: dict[str, Any] = {"params": params.origin, "window_samples": window}

@@ -49,6 +49,13 @@ def default_threads(n: int, spare: int = 0) -> int:
     return max(1, min(cpus - spare, n // MIN_ROWS_PER_THREAD))
 
 
+def piece_step(window: int, piece_rows: int = PIECE_ROWS) -> int:
+    """Rows per piece of the kernel: ``piece_rows`` rounded down to whole windows (at
+    least one). A caller's chunks of a whole number of pieces (after the window before
+    them) leave no short piece, whose numpy calls cost as much as a full one's."""
+    return max(1, piece_rows // window) * window
+
+
 def stiffness_batch(
     p: np.ndarray,
     window: int,
@@ -110,7 +117,7 @@ class BatchKernel:
     ) -> None:
         self.window, self.method = window, method
         self.threads = max(1, threads)
-        self.step = max(1, piece_rows // window) * window
+        self.step = piece_step(window, piece_rows)
         self._scratch: dict[int, tuple[BlockCovariance, np.ndarray, np.ndarray]] = {}
         self._pool = ThreadPoolExecutor(max_workers=self.threads) if self.threads > 1 else None
 
