@@ -206,9 +206,16 @@ def main() -> None:
         rss(args.rss_samples, params)
 
 
-def quaternions_by_table(m: np.ndarray) -> np.ndarray:
+def quaternions_by_table(frames: np.ndarray, piece: int = 1 << 15) -> np.ndarray:
     """Shepperd's method as first written (argmax pivot, gather from a stacked table), as
-    a separate pass over (N, 3, 3) frames: the baseline of the in-place version."""
+    a separate pass over (N, 3, 3) frames in pieces of 32k as ``quaternion_from_matrix``
+    ran it: the baseline of the in-place version."""
+    return np.concatenate(
+        [_quaternions_by_table(frames[lo : lo + piece]) for lo in range(0, len(frames), piece)]
+    )
+
+
+def _quaternions_by_table(m: np.ndarray) -> np.ndarray:
     m00, m11, m22 = m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]
     tr = m00 + m11 + m22
     cand = np.stack([1.0 + 2.0 * m00 - tr, 1.0 + 2.0 * m11 - tr, 1.0 + 2.0 * m22 - tr, 1.0 + tr])

@@ -250,7 +250,8 @@ def _compute(
         # One CPU is left to the read-ahead, append and hash threads: beside the kernel they
         # need about a core's worth (0.38 CPU-s on 1e6 samples against the kernel's 0.3 s),
         # and on two cores a second kernel thread only made every thread wait for the
-        # others (end to end 0.52 s with it, 0.47 s without; benchmarks/compute.py).
+        # others (1e6 samples, medians of 12 interleaved runs: 0.46-0.48 s end to end with
+        # one kernel thread, 0.49-0.51 s with two).
         kernel = BatchKernel(window, m, default_threads(min(n, chunk + window), spare=1))
         try:
             fields = ("ee_orientation",) if orientation_from else ()
