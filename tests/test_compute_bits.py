@@ -27,10 +27,9 @@ COLUMNS = (
 )  # fmt: skip
 
 
-def random_session(path: Path) -> Path:
+def random_session(path: Path, n: int = 2500) -> Path:
     """The seeded session the saved file was computed from (with an orientation)."""
     rng = np.random.default_rng(17)
-    n = 2500
     t = np.arange(n) / 100.0
     ee = np.column_stack([0.4 + 0.1 * np.sin(t), 0.05 * t, np.full(n, 0.3)])
     p = rng.normal(scale=[0.15, 0.05, 0.1], size=(n, 3)) * (1 + np.sin(0.3 * t))[:, None]
@@ -90,3 +89,60 @@ def test_an_error_in_a_read_ahead_chunk_names_its_row(tmp_path):
     with pytest.raises(InputError, match=r"/samples/marker, row 1234"):
         compute_profile(src, tmp_path / "p.h5", chunk_samples=300)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s.h5"]
+
+
+#: SHA-256 of every column's bytes, from the code at 340bc83, for sessions too long to
+#: store: several chunks of several kernel pieces each (made by ``python
+#: tests/test_compute_bits.py`` with that code first on the path).
+SAVED_LARGE = Path(__file__).parent / "data" / "compute_before_issue17_large.json"
+LARGE_SAMPLES = 150_000
+
+
+def trajectory_csv(path: Path) -> Path:
+    """A trajectory with an orientation, knots every 7 s, over the large session."""
+    t = np.arange(0.0, LARGE_SAMPLES / 100.0 + 7.0, 7.0)
+    angle = 0.05 * t
+    zero = np.zeros_like(t)
+    position = [t, 0.3 + 0.01 * t, 0.1 * np.sin(t), np.full_like(t, 0.2)]
+    rows = np.column_stack([*position, zero, np.sin(angle / 2), zero, np.cos(angle / 2)])
+    np.savetxt(path, rows, delimiter=",", header="t,x,y,z,qx,qy,qz,qw", comments="", fmt="%.17g")
+    return path
+
+
+def column_hashes(profile_path: Path) -> dict[str, str]:
+    import hashlib
+
+    import h5py
+
+    with h5py.File(profile_path, "r") as f:
+        return {
+            col: hashlib.sha256(np.ascontiguousarray(f[col][()]).tobytes()).hexdigest()
+            for col in COLUMNS
+            if col in f
+        }
+
+
+def large_cases(tmp: Path) -> dict[str, dict[str, str]]:
+    """Column hashes of compute on the large session, alone and with a trajectory."""
+    from wiggle.csv_import import load_trajectory
+
+    src = random_session(tmp / "large.h5", LARGE_SAMPLES)
+    compute_profile(src, tmp / "p.h5")
+    compute_profile(src, tmp / "pt.h5", trajectory=load_trajectory(trajectory_csv(tmp / "t.csv")))
+    return {"large": column_hashes(tmp / "p.h5"), "large-trajectory": column_hashes(tmp / "pt.h5")}
+
+
+def test_compute_is_bit_for_bit_what_it_was_on_many_chunks(tmp_path):
+    import json
+
+    saved = json.loads(SAVED_LARGE.read_text())
+    assert large_cases(tmp_path) == saved
+
+
+if __name__ == "__main__":
+    import json
+    import sys
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        json.dump(large_cases(Path(tmp)), sys.stdout, indent=1, sort_keys=True)
