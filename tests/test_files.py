@@ -471,23 +471,31 @@ def _first_not_increasing(t, previous):
     return None
 
 
-@pytest.mark.parametrize("previous", [None, 0.5, 1.0, np.nan])
-@pytest.mark.parametrize(
-    "t",
-    [
-        [1.0, 2.0, 3.0, 4.0],
-        [1.0, 2.0, 2.0, 4.0],
-        [1.0, 3.0, 2.0, 4.0],
-        [1.0, np.nan, 3.0, 4.0],
-        [1.0, 2.0, 3.0, np.nan],
-        [2.0],
-        [],
-    ],
+_TIMES = (
+    [1.0, 2.0, 3.0, 4.0],
+    [1.0, 2.0, 2.0, 4.0],
+    [1.0, 3.0, 2.0, 4.0],
+    [1.0, np.nan, 3.0, 4.0],
+    [1.0, 2.0, 3.0, np.nan],
+    [2.0],
+    [],
 )
-def test_time_order_check_names_the_first_bad_row(t, previous):
+_TIME_CASES = [
+    (t, previous, dtype)
+    for t in _TIMES
+    for previous in (None, 0.5, 1.0, np.nan)
+    for dtype in ("f8", "u4", "i8")
+    # Integers have no NaN.
+    if dtype == "f8" or not (np.isnan(t).any() or (previous is not None and np.isnan(previous)))
+]
+
+
+@pytest.mark.parametrize("t,previous,dtype", _TIME_CASES)
+def test_time_order_check_names_the_first_bad_row(t, previous, dtype):
+    """Also for integer times (a session may store them so): unsigned differences wrap."""
     from wiggle.h5format import check_increasing
 
-    t = np.array(t, dtype=float)
+    t = np.array(t, dtype=float).astype(dtype)
     want = _first_not_increasing(t, previous)
     if previous is not None and np.isnan(previous):
         want = 0 if len(t) else None  # nothing is after a NaN
@@ -550,9 +558,24 @@ def test_hdf5_outputs_are_created_afresh_over_a_reserved_name(tmp_path):
     assert tmp.stat().st_mode == reserved.st_mode  # the mode an output gets, kept
     with h5py.File(tmp, "r") as f:
         np.testing.assert_array_equal(f["x"][()], np.arange(3))
-    other = tmp_path / "old.h5"
-    other.write_bytes(b"not empty")
-    with create_hdf5(other) as f:
-        f["y"] = 1.0
-    with h5py.File(other, "r") as f:
-        assert float(f["y"][()]) == 1.0
+    # Anything else is written in place, as h5py's "w" does: a user's file, even an
+    # empty one, keeps its inode (and its mode, its hard links); a symlink is written
+    # through.
+    for name, content in (("old.h5", b"not empty"), ("empty.h5", b"")):
+        other = tmp_path / name
+        other.write_bytes(content)
+        other.chmod(0o600)
+        inode = other.stat().st_ino
+        with create_hdf5(other) as f:
+            f["y"] = 1.0
+        assert other.stat().st_ino == inode and other.stat().st_mode & 0o777 == 0o600
+        with h5py.File(other, "r") as f:
+            assert float(f["y"][()]) == 1.0
+    target, link = tmp_path / "target.h5", tmp_path / "link.h5"
+    target.write_bytes(b"")
+    link.symlink_to(target)
+    with create_hdf5(link) as f:
+        f["z"] = 2.0
+    assert link.is_symlink()
+    with h5py.File(target, "r") as f:
+        assert float(f["z"][()]) == 2.0

@@ -153,22 +153,24 @@ def sniff_format(path: str | Path) -> str | None:
 
 
 def create_hdf5(path: Path, **kwargs: Any) -> h5py.File:
-    """Create the HDF5 file ``path`` for writing (h5py mode ``"w"``), for a writer whose
-    caller reserved ``path`` as an empty file (:func:`wiggle.output.temporary_beside`).
+    """Create the HDF5 file ``path`` for writing, as h5py's mode ``"w"`` does.
 
-    Such a file is removed and created afresh, exclusively, rather than truncated: ext4
+    A temporary this process reserved for an output (:func:`wiggle.output.temporary_beside`,
+    still empty) is removed and created afresh, exclusively, rather than truncated: ext4
     flushes a file that was truncated to zero and rewritten when it is closed (its
     ``auto_da_alloc`` safeguard for programs that rewrite files in place), and that close
-    then waits for the block allocation of everything written, about 0.12 s for the 300 MB
+    then waits for the block allocation of everything written, about 0.1 s for the 300 MB
     profile of 1e6 samples (``benchmarks/compute.py``). An output made under a temporary
-    name and renamed has no need of it. Any other existing file is truncated as by ``"w"``.
+    name and renamed has no need of that safeguard. Any other path (a user's file, a link)
+    is opened with ``"w"``, as before.
     """
-    try:
-        reserved = path.stat().st_size == 0 and path.is_file()
-    except OSError:
-        reserved = False
-    if reserved:
-        path.unlink()
+    from wiggle.output import is_reserved_temporary
+
+    if is_reserved_temporary(path):
+        try:
+            path.unlink()
+        except OSError:
+            return h5py.File(path, "w", **kwargs)
         # "x" (O_EXCL): if another process took the name meanwhile, its file is not touched.
         return h5py.File(path, "x", **kwargs)
     return h5py.File(path, "w", **kwargs)
@@ -227,10 +229,12 @@ def _check_global_heaps(path: Path) -> None:
     """
     st = path.stat()
     size = st.st_size
-    # The same file, unchanged, is checked once per process (compute opens its input to
-    # sniff the format, then to read it): the file's identity and its change times.
+    # A file checked is not checked again by the open that follows (compute opens its
+    # input to sniff the format, then to read it) if it is unchanged: its identity and
+    # change times.
     identity = (st.st_dev, st.st_ino, size, st.st_mtime_ns, st.st_ctime_ns)
     if identity in _HEAPS_CHECKED:
+        _HEAPS_CHECKED.discard(identity)  # good for the next open only
         return
     with path.open("rb") as fh:
         head = fh.read(_HEAP_SCAN_BYTES)
@@ -472,9 +476,10 @@ def check_increasing(
     """InputError naming the first row where time does not strictly increase."""
     if previous is not None and len(t) and not t[0] > previous:  # NaN fails too
         raise InputError(path, "time not strictly increasing", f"dataset {name}, row {offset}")
-    steps = np.diff(t)
-    if not len(steps) or steps.min() > 0:  # a NaN step fails the comparison
+    # Compared, not subtracted: differences of unsigned integers wrap round to large
+    # positive steps. A NaN fails the comparison.
+    later = t[1:] > t[:-1]
+    if later.all():
         return
-    bad = ~(steps > 0)
-    row = offset + int(np.argmax(bad)) + 1
+    row = offset + int(np.argmin(later)) + 1
     raise InputError(path, "time not strictly increasing", f"dataset {name}, row {row}")

@@ -141,6 +141,20 @@ def temporary_beside(path: Path, created: list[Path] | None = None) -> Path:
 _LIVE_TEMPORARIES: set[Path] = set()
 
 
+def is_reserved_temporary(path: Path) -> bool:
+    """Whether ``path`` is a temporary :func:`temporary_beside` made in this process and
+    still the empty regular file it made (no link to it, nothing written yet)."""
+    import stat
+
+    if Path(path) not in _LIVE_TEMPORARIES:
+        return False
+    try:
+        st = os.lstat(path)
+    except OSError:
+        return False
+    return stat.S_ISREG(st.st_mode) and st.st_nlink == 1 and st.st_size == 0
+
+
 def remove_temporaries() -> None:
     """Remove every temporary output this process left (the last line of defence when an
     interrupt cut a clean-up short); renamed ones are gone from the list already."""
