@@ -187,7 +187,8 @@ def _compute(
         )
     warnings = list(source.warnings) + warnings_rate
     # Whole pieces of the kernel if the chunk holds one, else whole windows.
-    unit = piece_step(window) if chunk_samples >= piece_step(window) else window
+    step = piece_step(window)
+    unit = step if chunk_samples >= step else window
     chunk = max(1, chunk_samples // unit) * unit
     m, h = params.method, params.haptic
     sha256 = ""  # filled in when the profile is finished (see below)

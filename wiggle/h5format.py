@@ -22,6 +22,7 @@ import numpy as np
 
 from wiggle import __version__
 from wiggle.errors import InputError
+from wiggle.output import is_reserved_temporary
 from wiggle.rawlog import is_raw_log, raw_log_path
 
 T = TypeVar("T")
@@ -164,8 +165,6 @@ def create_hdf5(path: Path, **kwargs: Any) -> h5py.File:
     name and renamed has no need of that safeguard. Any other path (a user's file, a link)
     is opened with ``"w"``, as before.
     """
-    from wiggle.output import is_reserved_temporary
-
     if is_reserved_temporary(path):
         try:
             path.unlink()
