@@ -596,6 +596,22 @@ def test_damaged_profiles_in_process(good, ops, extra):
     _library_property("profile", good, ops, names)
 
 
+#: A value of each wrong kind: an array, a string, a NaN, a boolean, an extreme integer.
+WRONG_KINDS = (np.arange(3), "one", np.float64("nan"), np.bool_(True), np.int64(2**63 - 1))
+
+
+@pytest.mark.parametrize("kind", ["session", "profile"])
+def test_every_root_attribute_of_a_wrong_kind_is_one_line(good, kind):
+    """Every attribute the readers read, with a value of each wrong kind, deterministically
+    (the property tests above sample them; a session's ``complete`` as an array once
+    slipped through them as a traceback)."""
+    attrs = SESSION_ATTRS if kind == "session" else PROFILE_ATTRS
+    names = ["inspect", "compute", "score"] if kind == "session" else ["inspect", "score"]
+    for attr in attrs:
+        for value in WRONG_KINDS:
+            _library_property(kind, good, [("attr", attr, value)], names)
+
+
 # --------------------------------------------------------------------------------------
 # Command level: the real console script, structured and byte-level damage
 # --------------------------------------------------------------------------------------

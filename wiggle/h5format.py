@@ -333,6 +333,24 @@ def attr_str(obj: h5py.HLObject, name: str, default: str = "", path: Path | None
     return text
 
 
+def attr_bool(obj: h5py.HLObject, name: str, path: Path, default: bool = False) -> bool:
+    """A true/false attribute (``default`` when absent): a boolean, or the integer 0 or 1.
+
+    Raises
+    ------
+    InputError
+        for anything else (a string, an array, another number).
+    """
+    if name not in obj.attrs:
+        return default
+    value = obj.attrs[name]
+    if isinstance(value, bool | np.bool_):
+        return bool(value)
+    if isinstance(value, int | np.integer) and int(value) in (0, 1):
+        return bool(value)
+    raise InputError(path, f"must be true or false, got {value!r:.40}", f"attribute {name}")
+
+
 def attr_int(obj: h5py.HLObject, name: str, path: Path) -> int | None:
     """An integer attribute (None when absent); integers exactly, whole floats accepted.
 

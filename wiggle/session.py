@@ -51,6 +51,7 @@ import numpy as np
 
 from wiggle.errors import InputError, WiggleError
 from wiggle.h5format import (
+    attr_bool,
     attr_float,
     attr_int,
     attr_json,
@@ -329,7 +330,7 @@ class SessionReader:
                 self._ds[name] = ds
         lengths = {name: ds.shape[0] for name, ds in self._ds.items()}
         self._n = min(lengths.values())
-        complete = bool(f.attrs.get("complete", False))
+        complete = attr_bool(f, "complete", path)
         if complete and len(set(lengths.values())) > 1:
             # Only a crash leaves datasets at different lengths; a file that says it was closed
             # cleanly and has them is damaged, and cutting it silently would hide that.
