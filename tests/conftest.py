@@ -18,6 +18,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import settings
+
+# Property tests draw the same examples on every run, so that the suite passes or fails
+# for the code and not for the draw (a new draw once failed CI on an old bug).
+# HYPOTHESIS_PROFILE=explore draws new examples, to look for new failures.
+settings.register_profile("repeatable", derandomize=True)
+settings.register_profile("explore", derandomize=False)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "repeatable"))
 
 REPO = Path(__file__).resolve().parent.parent
 FIG3_CSV = REPO / "profiles" / "examples" / "fig3.csv"
