@@ -22,7 +22,7 @@ from wiggle.csv_import import Trajectory, load_csv_session
 from wiggle.errors import InputError
 from wiggle.h5format import input_file, sniff_format
 from wiggle.haptics import haptic_stiffness
-from wiggle.method import BatchKernel, default_threads, piece_step
+from wiggle.method import BatchKernel, default_threads, piece_rows_for, piece_step
 from wiggle.output import atomic_output, check_output
 from wiggle.params import Params
 from wiggle.profile import BackgroundAppender, Profile, ProfileInfo, ProfileWriter, read_profile
@@ -33,8 +33,9 @@ from wiggle.session import Samples, Session, SessionReader, trials_from_events
 from wiggle.stiffness import batch_rows, empty_batch
 
 #: Rows per chunk, rounded down to a whole number of the kernel's pieces (of windows, for
-#: smaller chunks): two pieces, while a chunk's arrays, about 1 kB a row in all, stay
-#: near 70 MB.
+#: smaller chunks): four pieces of one kernel thread, two of several, while a chunk's
+#: arrays, about 1 kB a row in all, stay near 70 MB (twice as long, with 16k pieces,
+#: was 5% slower end to end: the pipeline fills and drains longer).
 CHUNK_SAMPLES = 1 << 16
 
 ProgressCallback = Callable[[int, int], None]
@@ -186,8 +187,14 @@ def _compute(
             f"{n} samples, fewer than one window ({window} samples = {params.method.window_s:g} s at {rate:g} Hz)",
         )
     warnings = list(source.warnings) + warnings_rate
-    # Whole pieces of the kernel if the chunk holds one, else whole windows.
-    step = piece_step(window)
+    # The kernel on the CPUs less one: one is left to the read-ahead, append and hash
+    # threads, which beside the kernel need about a core's worth (0.38 CPU-s on 1e6
+    # samples against the kernel's 0.3 s); on two cores a second kernel thread only made
+    # every thread wait for the others (1e6 samples, medians of 12 interleaved runs:
+    # 0.46-0.48 s end to end with one kernel thread, 0.49-0.51 s with two).
+    threads = default_threads(min(n, chunk_samples + window), spare=1)
+    # Chunks of whole pieces of the kernel if the chunk holds one, else whole windows.
+    step = piece_step(window, piece_rows_for(threads))
     unit = step if chunk_samples >= step else window
     chunk = max(1, chunk_samples // unit) * unit
     m, h = params.method, params.haptic
@@ -248,12 +255,7 @@ def _compute(
 
         appends = BackgroundAppender(writer, prepare=finish_rows)
         reads: _ReadAhead | None = None
-        # One CPU is left to the read-ahead, append and hash threads: beside the kernel they
-        # need about a core's worth (0.38 CPU-s on 1e6 samples against the kernel's 0.3 s),
-        # and on two cores a second kernel thread only made every thread wait for the
-        # others (1e6 samples, medians of 12 interleaved runs: 0.46-0.48 s end to end with
-        # one kernel thread, 0.49-0.51 s with two).
-        kernel = BatchKernel(window, m, default_threads(min(n, chunk + window), spare=1))
+        kernel = BatchKernel(window, m, threads, piece_rows=step)
         try:
             fields = ("ee_orientation",) if orientation_from else ()
             spans = [

@@ -29,14 +29,25 @@ from wiggle.stiffness import (
     stiffness_sample,
 )
 
-#: Rows per piece of :func:`stiffness_batch` (rounded down to whole windows). Pieces this
-#: large spill from L2 to L3, but each numpy call then runs long enough that two threads
-#: rarely wait for the GIL between calls; measured with ``benchmarks/compute.py``, 32k rows
-#: beat 8k by about 1.4x on two threads (and cost about 5% on one).
+#: Rows per piece of :func:`stiffness_batch` on two or more threads (rounded down to whole
+#: windows). Pieces this large spill from L2 to L3, but each numpy call then runs long
+#: enough that the threads rarely wait for the GIL between calls; measured with
+#: ``benchmarks/compute.py``, 32k rows beat 8k by about 1.4x on two threads.
 PIECE_ROWS = 1 << 15
+
+#: Rows per piece on one thread, which queues for the GIL with no other kernel thread:
+#: half the work buffer, and 13% less time for the kernel alone (1e6 rows, medians of 9
+#: interleaved runs: 0.309 s against 0.356 s with 32k rows); in ``compute``, beside its
+#: read, append and hash threads, 5-9% less end to end.
+PIECE_ROWS_ONE_THREAD = 1 << 14
 
 #: Fewest rows per thread worth the threads' start-up: one piece.
 MIN_ROWS_PER_THREAD = PIECE_ROWS
+
+
+def piece_rows_for(threads: int) -> int:
+    """Rows per piece (before rounding to whole windows) for a kernel on ``threads`` threads."""
+    return PIECE_ROWS_ONE_THREAD if threads <= 1 else PIECE_ROWS
 
 
 def default_threads(n: int, spare: int = 0) -> int:
@@ -49,7 +60,7 @@ def default_threads(n: int, spare: int = 0) -> int:
     return max(1, min(cpus - spare, n // MIN_ROWS_PER_THREAD))
 
 
-def piece_step(window: int, piece_rows: int = PIECE_ROWS) -> int:
+def piece_step(window: int, piece_rows: int) -> int:
     """Rows per piece of the kernel: ``piece_rows`` rounded down to whole windows (at
     least one). A caller's chunks of a whole number of pieces (after the window before
     them) leave no short piece, whose numpy calls cost as much as a full one's."""
@@ -62,7 +73,7 @@ def stiffness_batch(
     method: MethodParams,
     threads: int | None = None,
     *,
-    piece_rows: int = PIECE_ROWS,
+    piece_rows: int | None = None,
 ) -> StiffnessBatch:
     """The method on whole arrays.
 
@@ -75,8 +86,8 @@ def stiffness_batch(
         its array operations, so pieces of the array computed in threads run in parallel;
         each piece starts at a multiple of L with the L samples before it, so the rows are
         exactly those of one pass.
-    piece_rows : rows per piece (rounded down to whole windows, at least one); a tuning
-        knob, the rows do not depend on it.
+    piece_rows : rows per piece (rounded down to whole windows, at least one); default
+        :func:`piece_rows_for` the threads. A tuning knob: the rows do not depend on it.
 
     Returns
     -------
@@ -107,16 +118,19 @@ class BatchKernel:
     window : L, window length in samples.
     method : method parameters.
     threads : worker threads (at least 1).
-    piece_rows : rows per piece (see :func:`stiffness_batch`).
+    piece_rows : rows per piece (see :func:`stiffness_batch`); default
+        :func:`piece_rows_for` the threads. :attr:`step` is the piece in rows, whole windows.
 
     Use as a context manager (the threads end on exit), or call :meth:`close`.
     """
 
     def __init__(
-        self, window: int, method: MethodParams, threads: int, *, piece_rows: int = PIECE_ROWS
+        self, window: int, method: MethodParams, threads: int, *, piece_rows: int | None = None
     ) -> None:
         self.window, self.method = window, method
         self.threads = max(1, threads)
+        if piece_rows is None:
+            piece_rows = piece_rows_for(self.threads)
         self.step = piece_step(window, piece_rows)
         self._scratch: dict[int, tuple[BlockCovariance, np.ndarray, np.ndarray]] = {}
         self._pool = ThreadPoolExecutor(max_workers=self.threads) if self.threads > 1 else None
