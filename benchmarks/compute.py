@@ -13,8 +13,9 @@ Measured in one run, on the same random session (100 Hz, L = 100):
 - end to end: ``wiggle.compute.compute_profile`` (read session .h5, compute, write profile .h5);
 - I/O floor: what ``compute`` cannot avoid, on the same files: read ``t``, ``marker`` and
   ``ee`` of the session with h5py, chunk by chunk as ``compute`` does, and write arrays of
-  the profile's size (every dataset, same dtypes and chunking) into a fresh HDF5 file;
-  end to end is printed as a multiple of it;
+  the profile's size (every dataset, same dtypes) into a fresh HDF5 file as
+  ``ProfileWriter`` writes them; end to end is printed as a multiple of it, and of the
+  floor written by h5py (chunked, with and without its chunk cache);
 - streaming: ``wiggle.method.LiveStiffness.push``, per sample (the live loop's cost);
 - memory: ``wiggle compute`` in a fresh process on a ``--rss-samples`` session (default
   1e7), its peak RSS (``VmHWM`` of the child), beside the same process importing the
@@ -161,17 +162,20 @@ def main() -> None:
         # Interleaved, so that both see the same state of the (shared, noisy) machine. The
         # previous output is deleted before the clock starts: freeing its blocks is not
         # the work of either (and timed, it would add the same constant to both).
-        t_e2e_runs, t_floor_runs, t_cached_runs = [], [], []
+        floors = ("pwrite", "h5py", "h5py-cache")
+        t_e2e_runs: list[float] = []
+        t_floor_runs: dict[str, list[float]] = {how: [] for how in floors}
         for _ in range(args.repeat):
-            out.unlink(missing_ok=True)
-            t_floor_runs.append(median_time(lambda: io_floor(src, out, n), 1))
-            out.unlink(missing_ok=True)
-            t_cached_runs.append(median_time(lambda: io_floor(src, out, n, chunk_cache=True), 1))
+            for how in floors:
+                out.unlink(missing_ok=True)
+                t_floor_runs[how].append(
+                    median_time(lambda how=how: io_floor(src, out, n, how=how), 1)
+                )
             out.unlink(missing_ok=True)
             h5format._HEAPS_CHECKED.clear()  # as in a fresh process: the input is checked
             t_e2e_runs.append(median_time(lambda: compute_profile(src, out), 1))
-        t_e2e, t_floor = statistics.median(t_e2e_runs), statistics.median(t_floor_runs)
-        t_cached = statistics.median(t_cached_runs)
+        t_e2e = statistics.median(t_e2e_runs)
+        t_floor, t_h5py, t_cached = (statistics.median(t_floor_runs[how]) for how in floors)
 
     us = 1e6
     print(
@@ -184,8 +188,9 @@ def main() -> None:
         (f"kernel ({default_threads(n)} threads)", t_kernel, t_kernel / n),
         ("kernel, 1 thread", t_kernel1, t_kernel1 / n),
         ("end to end (compute_profile)", t_e2e, t_e2e / n),
-        ("I/O floor (h5py read + write)", t_floor, t_floor / n),
-        ("  the same with h5py's chunk cache", t_cached, t_cached / n),
+        ("I/O floor (as compute: pwrite)", t_floor, t_floor / n),
+        ("  written by h5py, no chunk cache", t_h5py, t_h5py / n),
+        ("  written by h5py, its chunk cache", t_cached, t_cached / n),
     ]
     for name, total, per in rows:
         print(
@@ -195,7 +200,8 @@ def main() -> None:
     print(
         f"end to end = {t_e2e / t_floor:.2f} x the I/O floor "
         f"(medians of {args.repeat} interleaved runs; goal <= 2.5 x), "
-        f"{t_e2e / t_cached:.2f} x the floor written with h5py's chunk cache; kernel with quaternions "
+        f"{t_e2e / t_h5py:.2f} x the floor written by h5py with no chunk cache, "
+        f"{t_e2e / t_cached:.2f} x with its chunk cache; kernel with quaternions "
         f"{t_kernel / n * 1e9:.0f} ns/sample ({default_threads(n)} threads), "
         f"{t_kernel1 / n * 1e9:.0f} ns/sample (1 thread)"
     )
@@ -343,15 +349,19 @@ def profile_file_close(tmp: Path, size: int, repeat: int) -> tuple[float, float]
     return statistics.median(closes[True]), statistics.median(closes[False])
 
 
-def io_floor(
-    src: Path, out: Path, n: int, chunk: int = CHUNK_SAMPLES, chunk_cache: bool = False
-) -> None:
+def io_floor(src: Path, out: Path, n: int, chunk: int = CHUNK_SAMPLES, how: str = "pwrite") -> None:
     """Read what compute reads, write what it writes, and nothing else (see the docstring).
 
-    The output is made as ``ProfileWriter`` makes it: a new file (not a truncated one),
-    no chunk cache, the same datasets, dtypes and chunks, written from contiguous arrays
-    (compute's rows are contiguous slices of its buffers) chunk by chunk. With
-    ``chunk_cache``, with h5py's default chunk cache instead (how issue 17 measured it).
+    ``how`` the profile is written, each into a new file (not a truncated one), with the
+    same datasets and dtypes, from contiguous arrays (compute's rows are contiguous slices
+    of its buffers), chunk by chunk:
+
+    - ``"pwrite"``: as ``ProfileWriter`` writes it now (the strict floor): contiguous
+      datasets allocated when made, each chunk's bytes written by ``os.pwrite`` at their
+      place;
+    - ``"h5py"``: chunked datasets extended and written by h5py with no chunk cache, as
+      ``ProfileWriter`` wrote before;
+    - ``"h5py-cache"``: the same with h5py's default chunk cache (how issue 17 measured it).
     """
     import h5py
 
@@ -364,25 +374,38 @@ def io_floor(
         name: np.ones((rows, *tail), dtype=bool if name == "valid" else np.float64)
         for name, tail in columns
     }
-    cache = {} if chunk_cache else {"rdcc_nbytes": 0}
+    cache = {} if how == "h5py-cache" else {"rdcc_nbytes": 0}
     with h5py.File(src, "r") as f, h5py.File(out, "w", **cache) as g:
-        ds = {
-            name: g.create_dataset(
-                name,
-                (0, *tail),
-                dtype=blocks[name].dtype,
-                maxshape=(None, *tail),
-                chunks=(PROFILE_CHUNK_ROWS, *tail),
-            )
-            for name, tail in columns
-        }
+        if how == "pwrite":
+            ds, offsets, fd = {}, {}, g.id.get_vfd_handle()
+            for name, tail in columns:
+                dcpl = h5py.h5p.create(h5py.h5p.DATASET_CREATE)
+                dcpl.set_alloc_time(h5py.h5d.ALLOC_TIME_EARLY)
+                dcpl.set_fill_time(h5py.h5d.FILL_TIME_NEVER)
+                ds[name] = g.create_dataset(name, (n, *tail), blocks[name].dtype, dcpl=dcpl)
+                offsets[name] = ds[name].id.get_offset()
+        else:
+            ds = {
+                name: g.create_dataset(
+                    name,
+                    (0, *tail),
+                    dtype=blocks[name].dtype,
+                    maxshape=(None, *tail),
+                    chunks=(PROFILE_CHUNK_ROWS, *tail),
+                )
+                for name, tail in columns
+            }
         for lo in range(0, n, chunk):
             hi = min(lo + chunk, n)
             for name in ("t", "marker", "ee"):
                 f["samples/" + name][lo:hi]
             for name, d in ds.items():
-                d.resize(hi, axis=0)
-                d[lo:hi] = blocks[name][: hi - lo]
+                if how == "pwrite":
+                    block = blocks[name][: hi - lo]
+                    os.pwrite(fd, block, offsets[name] + lo * (block.nbytes // (hi - lo)))
+                else:
+                    d.resize(hi, axis=0)
+                    d[lo:hi] = blocks[name][: hi - lo]
 
 
 def write_big_session(path: Path, n: int, params: Params, chunk: int = 1 << 18) -> None:

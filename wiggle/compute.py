@@ -235,7 +235,7 @@ def _compute(
     # file reads release the GIL); it is needed only when the profile is finished.
     hashing = FileHash(input_path)
     with atomic_output(output_path, force) as tmp:
-        writer = ProfileWriter(tmp, info, orientation=orientation_from is not None)
+        writer = ProfileWriter(tmp, info, orientation=orientation_from is not None, rows=n)
 
         def finish_rows(rows: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
             """A chunk's columns from the kernel's rows, in the append thread (so this

@@ -29,6 +29,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -131,6 +133,20 @@ class ProfileWriter:
     orientation : whether the rows carry ``orientation`` (every ``append`` then must).
     covariance : whether the rows carry ``covariance`` (every ``append`` then must); None:
         as the first ``append`` does. Profiles without it cannot be composed.
+    rows : the number of rows the profile will have, when known (``compute`` and
+        :func:`write_profile` know it): the datasets are then contiguous, allocated when
+        they are made, and the appends must fill them exactly. None: chunked datasets of
+        ``chunk_rows`` rows, extended by each append.
+
+    Notes
+    -----
+    With ``rows``, an append writes its rows' bytes straight to their place in the file
+    (``os.pwrite`` at the dataset's address; the file's types are the arrays' own,
+    little-endian, row-major). h5py holds the GIL through HDF5's writes, so a thread
+    computing beside them (``compute``'s kernel) waited for them between its numpy calls:
+    0.09 s of 0.45 s on 1e6 samples. ``pwrite`` releases the GIL. HDF5 never reads or
+    writes these bytes itself (no fill value is written, nothing is cached), and it
+    writes the datasets' headers when the file is closed, as for any dataset.
     """
 
     @signals_held
@@ -141,8 +157,10 @@ class ProfileWriter:
         chunk_rows: int = DEFAULT_CHUNK_ROWS,
         orientation: bool = False,
         covariance: bool | None = None,
+        rows: int | None = None,
     ) -> None:
         self.path = Path(path)
+        self._rows = rows
         # No chunk cache: rows come in large appends and are never read back, and without
         # it HDF5 writes whole chunks straight from the arrays instead of copying them
         # through the cache (a fifth less CPU for the writes, benchmarks/compute.py).
@@ -156,6 +174,11 @@ class ProfileWriter:
         f.attrs["history"] = json.dumps(list(info.history))
         self._ds: dict[str, h5py.Dataset] = {}
         self._chunk_rows = chunk_rows
+        # The file's own descriptor, for the bytes of contiguous datasets (see Notes).
+        self._fd: int | None = None
+        if rows is not None and _RAW_WRITES and f.driver == "sec2":
+            self._fd = f.id.get_vfd_handle()
+        self._offsets: dict[str, int] = {}
         self._covariance = covariance
         fields = (*PROFILE_FIELDS, *((ORIENTATION_FIELD,) if orientation else ()))
         for field_ in fields:
@@ -172,9 +195,22 @@ class ProfileWriter:
 
     def _create(self, spec: tuple[str, tuple[int, ...], str, str]) -> None:
         name, tail, dtype, units = spec
-        ds = self._f.create_dataset(
-            name, (0, *tail), dtype=dtype, maxshape=(None, *tail), chunks=(self._chunk_rows, *tail)
-        )
+        if self._rows is None:
+            ds = self._f.create_dataset(
+                name,
+                (0, *tail),
+                dtype=dtype,
+                maxshape=(None, *tail),
+                chunks=(self._chunk_rows, *tail),
+            )
+        else:
+            dcpl = h5py.h5p.create(h5py.h5p.DATASET_CREATE)
+            dcpl.set_alloc_time(h5py.h5d.ALLOC_TIME_EARLY)
+            dcpl.set_fill_time(h5py.h5d.FILL_TIME_NEVER)  # every row is written by append
+            ds = self._f.create_dataset(name, (self._rows, *tail), dtype=dtype, dcpl=dcpl)
+            offset = ds.id.get_offset()  # None for a dataset of no bytes
+            if offset is not None:
+                self._offsets[name] = offset
         ds.attrs["units"] = units
         self._ds[name] = ds
 
@@ -182,6 +218,8 @@ class ProfileWriter:
         """Append rows: one keyword per field of :data:`PROFILE_FIELDS` (and ``orientation``
         when the writer has it), equal lengths."""
         m = len(columns["t"])
+        if self._rows is not None and self.n + m > self._rows:
+            raise ValueError(f"{self.n + m} rows appended to a profile made for {self._rows}")
         far = np.abs(columns["t"]) > MAX_TIME_S
         if far.any():
             row = int(np.argmax(far))
@@ -208,9 +246,27 @@ class ProfileWriter:
             if self._covariance:
                 self._create(COVARIANCE_FIELD)
         for name, ds in self._ds.items():
-            ds.resize(self.n + m, axis=0)
-            ds[self.n :] = columns[name]
+            if self._rows is None:
+                ds.resize(self.n + m, axis=0)
+                ds[self.n :] = columns[name]
+            elif self._fd is None:
+                ds[self.n : self.n + m] = columns[name]
+            else:
+                self._write_rows(name, ds, columns[name], m)
         self.n += m
+
+    def _write_rows(self, name: str, ds: h5py.Dataset, values: np.ndarray, m: int) -> None:
+        """Rows ``n .. n + m`` of contiguous dataset ``name``: their bytes, by pwrite."""
+        rows = np.ascontiguousarray(values, dtype=ds.dtype)
+        if rows.shape != (m, *ds.shape[1:]):
+            raise ValueError(f"{name}: {rows.shape} rows for a dataset of {ds.shape}")
+        if not rows.nbytes:
+            return
+        data = memoryview(rows).cast("B")
+        at = self._offsets[name] + self.n * (rows.nbytes // m)
+        while data:  # a regular file may take fewer bytes than asked (a signal, a limit)
+            done = os.pwrite(self._fd, data, at)
+            data, at = data[done:], at + done
 
     @signals_held
     def finish(
@@ -222,6 +278,8 @@ class ProfileWriter:
         """Write trials and references and close the file; with ``info``, its source hash
         and history replace those given at the start (known only at the end: ``compute``
         hashes its input while it computes)."""
+        if self._rows is not None and self.n != self._rows:
+            raise ValueError(f"{self.n} rows appended to a profile made for {self._rows}")
         if info is not None:
             self._f.attrs["source_sha256"] = info.source_sha256
             self._f.attrs["history"] = json.dumps(list(info.history))
@@ -253,6 +311,10 @@ class ProfileWriter:
         """Close without finishing (the caller removes the file)."""
         self._f.close()
 
+
+#: Whether contiguous datasets are written by pwrite: the arrays' bytes are the file's
+#: (little-endian) bytes, and the OS has pwrite (not Windows).
+_RAW_WRITES = sys.byteorder == "little" and hasattr(os, "pwrite")
 
 #: Physical bounds on the stored values (past them a file is damaged, not a demonstration).
 _LIMITS = {
@@ -393,6 +455,7 @@ def write_profile(
             profile.info,
             orientation=profile.orientation is not None,
             covariance=profile.covariance is not None,
+            rows=len(profile.t),
         )
         try:
             columns = {
