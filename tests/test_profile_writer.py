@@ -131,3 +131,20 @@ def test_rows_beyond_or_short_of_the_count_are_refused(tmp_path):
     with pytest.raises(ValueError, match="stiffness"):
         writer.append(**{**cols, "stiffness": cols["stiffness"].reshape(20, 9)})
     writer.abort()
+
+
+@pytest.mark.parametrize("close", ["finish", "abort"])
+def test_no_append_after_close(tmp_path, close):
+    cols = columns(10)
+    writer = ProfileWriter(tmp_path / "p.h5", INFO, orientation=True, rows=20)
+    writer.append(**pieces_of(cols, [5])[0])
+    if close == "finish":
+        with pytest.raises(ValueError, match="5 rows appended"):
+            writer.finish(TRIALS, None)
+        writer.abort()
+    else:
+        writer.abort()
+    with open(tmp_path / "other", "wb"):  # may reuse the descriptor's number
+        with pytest.raises(ValueError, match="closed"):
+            writer.append(**pieces_of(cols, [5])[1])
+    assert (tmp_path / "other").stat().st_size == 0

@@ -217,6 +217,9 @@ class ProfileWriter:
     def append(self, **columns: np.ndarray) -> None:
         """Append rows: one keyword per field of :data:`PROFILE_FIELDS` (and ``orientation``
         when the writer has it), equal lengths."""
+        if not self._f.id.valid:
+            # A closed file's descriptor number may be another file's by now.
+            raise ValueError(f"{self.path}: append after the profile was closed")
         m = len(columns["t"])
         if self._rows is not None and self.n + m > self._rows:
             raise ValueError(f"{self.n + m} rows appended to a profile made for {self._rows}")
