@@ -361,7 +361,7 @@ def io_floor(src: Path, out: Path, n: int, chunk: int = CHUNK_SAMPLES, how: str 
       place;
     - ``"h5py"``: chunked datasets extended and written by h5py with no chunk cache, as
       ``ProfileWriter`` wrote before;
-    - ``"h5py-cache"``: the same with h5py's default chunk cache (how issue 17 measured it).
+    - ``"h5py-cache"``: the same with h5py's default chunk cache (h5py's defaults throughout).
     """
     import h5py
 
