@@ -230,3 +230,32 @@ def test_output_mode_is_that_of_a_normal_file(tmp_path):
     plain = tmp_path / "plain.txt"
     plain.write_text("x")
     assert oct(out.stat().st_mode & 0o777) == oct(plain.stat().st_mode & 0o777)
+
+
+@pytest.mark.parametrize("cpus", [2, 8])
+@pytest.mark.parametrize("chunk", [300, 1 << 16, 1 << 20])
+def test_kernel_threads_and_pieces_follow_the_rule(tmp_path, monkeypatch, cpus, chunk):
+    """The kernel gets the CPUs less one, at most one thread per 32k-row piece of the
+    chunk (the rule from before pieces depended on threads), and pieces of 16k rows on one
+    thread, 32k on several: the rule written out here, beside what compute asks for."""
+    import wiggle.compute as compute_module
+
+    seen = []
+    real = compute_module.BatchKernel
+
+    def spy(window, method, threads, *, piece_rows=None):
+        seen.append((window, threads, piece_rows))
+        return real(window, method, threads, piece_rows=piece_rows)
+
+    monkeypatch.setattr(compute_module, "BatchKernel", spy)
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(range(cpus)))
+    src = tmp_path / "s.h5"
+    n = 70_000
+    write_session(src, Session(make_samples(n=n, seed=4), SessionInfo(rate_hz=100.0)), Params())
+    compute_profile(src, tmp_path / "p.h5", chunk_samples=chunk)
+    window = 100  # 1 s at 100 Hz (the default parameters)
+    wide = (1 << 15) // window * window
+    unit = wide if chunk >= wide else window
+    want_threads = max(1, min(cpus - 1, min(n, max(1, chunk // unit) * unit + window) >> 15))
+    want_piece = ((1 << 14) if want_threads == 1 else (1 << 15)) // window * window
+    assert seen == [(window, want_threads, want_piece)]

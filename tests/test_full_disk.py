@@ -248,3 +248,31 @@ def test_a_session_that_cannot_even_be_created_leaves_nothing(tmp_path, monkeypa
     with pytest.raises(OSError):
         SessionWriter(tmp_path / "s.h5", SessionInfo(), Params(), references={"reference": []})
     assert os.listdir(tmp_path) == []
+
+
+def test_an_input_error_under_a_file_size_limit_is_the_error_reported(tmp_path):
+    """compute allocates the profile's datasets when it makes the file, so closing a
+    profile given up half-way extends it to its full size, which a file-size limit
+    refuses: the error reported must still be the input's (a NaN row), not the close's."""
+    from wiggle.session import Session, write_session
+
+    clean, src = tmp_path / "clean.h5", tmp_path / "s.h5"
+    write_session(clean, Session(make_samples(n=200_000), SessionInfo(rate_hz=100.0)), Params())
+    src.write_bytes(clean.read_bytes())
+    with h5py.File(src, "r+") as f:
+        f["samples/marker"][140_000, 1] = np.nan
+    compute_profile(clean, tmp_path / "whole.h5")
+    # Less than the whole profile, more than what is written before row 140000's chunk.
+    limit = (tmp_path / "whole.h5").stat().st_size - 1_000_000
+
+    out = tmp_path / "out"
+    out.mkdir()
+    res = subprocess.run(
+        [WIGGLE, "compute", str(src), "-o", str(out / "p.h5")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        preexec_fn=lambda: resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit)),
+    )
+    assert_one_line_error(res, "s.h5", "/samples/marker", "row 140000", "NaN")
+    assert list(out.iterdir()) == []

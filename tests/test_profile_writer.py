@@ -6,6 +6,7 @@ Conventions as in the profile format: quaternions (x, y, z, w), matrices row-maj
 
 from __future__ import annotations
 
+import errno
 import itertools
 import os
 
@@ -133,18 +134,34 @@ def test_rows_beyond_or_short_of_the_count_are_refused(tmp_path):
     writer.abort()
 
 
-@pytest.mark.parametrize("close", ["finish", "abort"])
-def test_no_append_after_close(tmp_path, close):
+def test_no_append_after_finish(tmp_path):
     cols = columns(10)
+    writer = ProfileWriter(tmp_path / "p.h5", INFO, orientation=True, rows=10)
+    writer.append(**cols)
+    writer.finish(TRIALS, None)
+    with open(tmp_path / "other", "wb"):  # may take the closed file's descriptor number
+        with pytest.raises(ValueError, match="closed"):
+            writer.append(**cols)
+    assert (tmp_path / "other").stat().st_size == 0
+    assert datasets(tmp_path / "p.h5")["t"][0].tobytes() == cols["t"].tobytes()
+
+
+def test_abort_whose_close_fails_is_quiet_and_final(tmp_path):
+    """With rows, HDF5 extends the file to its allocated size on close; a file-size limit
+    refuses that. abort() must not replace the error being handled, and the writer must
+    not write through the descriptor, which the failed close has released."""
+    cols = columns(20)
     writer = ProfileWriter(tmp_path / "p.h5", INFO, orientation=True, rows=20)
     writer.append(**pieces_of(cols, [5])[0])
-    if close == "finish":
-        with pytest.raises(ValueError, match="5 rows appended"):
-            writer.finish(TRIALS, None)
-        writer.abort()
-    else:
-        writer.abort()
-    with open(tmp_path / "other", "wb"):  # may reuse the descriptor's number
+    real_close = writer._f.close
+
+    def failing_close():
+        real_close()
+        raise OSError(errno.EFBIG, "File too large")
+
+    writer._f.close = failing_close
+    writer.abort()  # no exception
+    with open(tmp_path / "other", "wb"):
         with pytest.raises(ValueError, match="closed"):
             writer.append(**pieces_of(cols, [5])[1])
     assert (tmp_path / "other").stat().st_size == 0

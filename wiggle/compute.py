@@ -22,7 +22,7 @@ from wiggle.csv_import import Trajectory, load_csv_session
 from wiggle.errors import InputError
 from wiggle.h5format import input_file, sniff_format
 from wiggle.haptics import haptic_stiffness
-from wiggle.method import BatchKernel, default_threads, piece_rows_for, piece_step
+from wiggle.method import PIECE_ROWS, BatchKernel, default_threads, piece_rows_for, piece_step
 from wiggle.output import atomic_output, check_output
 from wiggle.params import Params
 from wiggle.profile import BackgroundAppender, Profile, ProfileInfo, ProfileWriter, read_profile
@@ -187,16 +187,23 @@ def _compute(
             f"{n} samples, fewer than one window ({window} samples = {params.method.window_s:g} s at {rate:g} Hz)",
         )
     warnings = list(source.warnings) + warnings_rate
+
+    def whole(step: int) -> int:
+        """The chunk in whole pieces of ``step`` rows if it holds one, else whole windows."""
+        unit = step if chunk_samples >= step else window
+        return max(1, chunk_samples // unit) * unit
+
     # The kernel on the CPUs less one: one is left to the read-ahead, append and hash
     # threads, which beside the kernel need about a core's worth (0.38 CPU-s on 1e6
     # samples against the kernel's 0.3 s); on two cores a second kernel thread only made
     # every thread wait for the others (1e6 samples, medians of 12 interleaved runs:
-    # 0.46-0.48 s end to end with one kernel thread, 0.49-0.51 s with two).
-    threads = default_threads(min(n, chunk_samples + window), spare=1)
-    # Chunks of whole pieces of the kernel if the chunk holds one, else whole windows.
+    # 0.46-0.48 s end to end with one kernel thread, 0.49-0.51 s with two). At most one
+    # thread per 32k-row piece of the chunk, the rule from before the piece depended on
+    # the threads: with the default chunk, one thread however many CPUs (more threads on
+    # more cores are not measured). Then chunks of whole pieces for that many threads.
+    threads = default_threads(min(n, whole(piece_step(window, PIECE_ROWS)) + window), spare=1)
     step = piece_step(window, piece_rows_for(threads))
-    unit = step if chunk_samples >= step else window
-    chunk = max(1, chunk_samples // unit) * unit
+    chunk = whole(step)
     m, h = params.method, params.haptic
     sha256 = ""  # filled in when the profile is finished (see below)
     arguments: dict[str, Any] = {"params": params.origin, "window_samples": window}

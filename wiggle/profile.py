@@ -161,6 +161,7 @@ class ProfileWriter:
     ) -> None:
         self.path = Path(path)
         self._rows = rows
+        self._closed = False
         # No chunk cache: rows come in large appends and are never read back, and without
         # it HDF5 writes whole chunks straight from the arrays instead of copying them
         # through the cache (a fifth less CPU for the writes, benchmarks/compute.py).
@@ -217,7 +218,7 @@ class ProfileWriter:
     def append(self, **columns: np.ndarray) -> None:
         """Append rows: one keyword per field of :data:`PROFILE_FIELDS` (and ``orientation``
         when the writer has it), equal lengths."""
-        if not self._f.id.valid:
+        if self._closed:
             # A closed file's descriptor number may be another file's by now.
             raise ValueError(f"{self.path}: append after the profile was closed")
         m = len(columns["t"])
@@ -307,12 +308,23 @@ class ProfileWriter:
         )
         if references is not None:
             write_references(f, references)
+        # Closed from here on, even if the close fails (its descriptor is then gone too).
+        self._closed, self._fd = True, None
         f.close()
 
     @signals_held
     def abort(self) -> None:
-        """Close without finishing (the caller removes the file)."""
-        self._f.close()
+        """Close without finishing (the caller removes the file).
+
+        A failure to close is not raised: the file is discarded, and the error being
+        handled is the one to report. (With ``rows``, HDF5 extends the file to its
+        allocated size on close, which a file-size limit or a full disk refuses.)
+        """
+        self._closed, self._fd = True, None
+        try:
+            self._f.close()
+        except (OSError, RuntimeError):
+            pass
 
 
 #: Whether contiguous datasets are written by pwrite: the arrays' bytes are the file's
