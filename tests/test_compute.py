@@ -259,3 +259,29 @@ def test_kernel_threads_and_pieces_follow_the_rule(tmp_path, monkeypatch, cpus, 
     want_threads = max(1, min(cpus - 1, min(n, max(1, chunk // unit) * unit + window) >> 15))
     want_piece = ((1 << 14) if want_threads == 1 else (1 << 15)) // window * window
     assert seen == [(window, want_threads, want_piece)]
+
+
+@pytest.mark.parametrize("failing", ["ProfileWriter", "BatchKernel"])
+def test_a_failure_while_setting_up_leaves_no_thread_running(tmp_path, monkeypatch, failing):
+    import threading
+    import time
+
+    import wiggle.compute as compute_module
+
+    def fail(*args, **kwargs):
+        raise RuntimeError("can't start new thread")
+
+    monkeypatch.setattr(compute_module, failing, fail)
+    src = tmp_path / "s.h5"
+    write_session(src, Session(make_samples(n=5000, seed=1), SessionInfo(rate_hz=100.0)), Params())
+    with pytest.raises(RuntimeError, match="can't start new thread"):
+        compute_profile(src, tmp_path / "p.h5")
+    ours = ("input-sha256", "profile-appends", "session-read-ahead")
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline:
+        alive = [t.name for t in threading.enumerate() if t.name in ours]
+        if not alive:
+            break
+        time.sleep(0.01)
+    assert alive == []
+    assert list(tmp_path.iterdir()) == [src]

@@ -238,9 +238,6 @@ def _compute(
         orientation_from = "trajectory" if trajectory.orientation is not None else None
     else:
         orientation_from = "session" if source.has("ee_orientation") else None
-    # The input's hash is read in a thread of its own while the compute runs (hashlib and
-    # file reads release the GIL); it is needed only when the profile is finished.
-    hashing = FileHash(input_path)
     with atomic_output(output_path, force) as tmp:
         writer = ProfileWriter(tmp, info, orientation=orientation_from is not None, rows=n)
 
@@ -260,10 +257,15 @@ def _compute(
             ranges.add(rows["stiffness"], gains, rows["valid"])
             return rows
 
-        appends = BackgroundAppender(writer, prepare=finish_rows)
+        # The input's hash is read in a thread of its own while the compute runs (hashlib
+        # and file reads release the GIL); it is needed only when the profile is finished.
+        hashing = FileHash(input_path)
+        appends: BackgroundAppender | None = None
         reads: _ReadAhead | None = None
-        kernel = BatchKernel(window, m, threads, piece_rows=step)
+        kernel: BatchKernel | None = None
         try:
+            appends = BackgroundAppender(writer, prepare=finish_rows)
+            kernel = BatchKernel(window, m, threads, piece_rows=step)
             fields = ("ee_orientation",) if orientation_from else ()
             spans = [
                 (start, min(start + chunk, n), window if start else 0)
@@ -320,11 +322,13 @@ def _compute(
             hashing.cancel()
             if reads is not None:
                 reads.stop()
-            appends.abort()
+            if appends is not None:
+                appends.abort()
             writer.abort()
             raise
         finally:
-            kernel.close()
+            if kernel is not None:
+                kernel.close()
     if trajectory is not None and not trajectory.covers(t_first, t_last):
         warnings.append(
             f"{trajectory.path}: trajectory spans {trajectory.t[0]:g}-{trajectory.t[-1]:g} s, "
