@@ -162,9 +162,9 @@ class ProfileWriter:
         self.path = Path(path)
         self._rows = rows
         self._closed = False
-        # No chunk cache: rows come in large appends and are never read back, and without
-        # it HDF5 writes whole chunks straight from the arrays instead of copying them
-        # through the cache (a fifth less CPU for the writes, benchmarks/compute.py).
+        # No chunk cache (for the chunked layout): rows come in large appends and are never
+        # read back, and without it HDF5 writes whole chunks straight from the arrays
+        # instead of copying them through the cache (a fifth less CPU for the writes).
         self._f = create_hdf5(self.path, rdcc_nbytes=0)
         f = self._f
         write_root_attrs(f, FORMAT, FORMAT_VERSION, info.params)
@@ -179,7 +179,7 @@ class ProfileWriter:
         self._fd: int | None = None
         if rows is not None and _RAW_WRITES and f.driver == "sec2":
             self._fd = f.id.get_vfd_handle()
-        self._offsets: dict[str, int] = {}
+        self._offsets: dict[str, tuple[int, np.dtype, tuple[int, ...]]] = {}
         self._covariance = covariance
         fields = (*PROFILE_FIELDS, *((ORIENTATION_FIELD,) if orientation else ()))
         for field_ in fields:
@@ -211,7 +211,8 @@ class ProfileWriter:
             ds = self._f.create_dataset(name, (self._rows, *tail), dtype=dtype, dcpl=dcpl)
             offset = ds.id.get_offset()  # None for a dataset of no bytes
             if offset is not None:
-                self._offsets[name] = offset
+                # Kept here: each h5py property read takes the GIL, append after append.
+                self._offsets[name] = (offset, np.dtype(dtype), tail)
         ds.attrs["units"] = units
         self._ds[name] = ds
 
@@ -255,19 +256,20 @@ class ProfileWriter:
                 ds[self.n :] = columns[name]
             elif self._fd is None:
                 ds[self.n : self.n + m] = columns[name]
-            else:
-                self._write_rows(name, ds, columns[name], m)
+            elif name in self._offsets:  # (a dataset of no bytes has no address)
+                self._write_rows(name, columns[name], m)
         self.n += m
 
-    def _write_rows(self, name: str, ds: h5py.Dataset, values: np.ndarray, m: int) -> None:
+    def _write_rows(self, name: str, values: np.ndarray, m: int) -> None:
         """Rows ``n .. n + m`` of contiguous dataset ``name``: their bytes, by pwrite."""
-        rows = np.ascontiguousarray(values, dtype=ds.dtype)
-        if rows.shape != (m, *ds.shape[1:]):
-            raise ValueError(f"{name}: {rows.shape} rows for a dataset of {ds.shape}")
+        offset, dtype, tail = self._offsets[name]
+        rows = np.ascontiguousarray(values, dtype=dtype)
+        if rows.shape != (m, *tail):
+            raise ValueError(f"{name}: rows of shape {rows.shape}, expected {(m, *tail)}")
         if not rows.nbytes:
             return
         data = memoryview(rows).cast("B")
-        at = self._offsets[name] + self.n * (rows.nbytes // m)
+        at = offset + self.n * (rows.nbytes // m)
         while data:  # a regular file may take fewer bytes than asked (a signal, a limit)
             done = os.pwrite(self._fd, data, at)
             data, at = data[done:], at + done
