@@ -34,8 +34,8 @@ from wiggle.stiffness import batch_rows, empty_batch
 
 #: Rows per chunk, rounded down to a whole number of the kernel's pieces (of windows, for
 #: smaller chunks): four pieces of one kernel thread, two of several, while a chunk's
-#: arrays, about 1 kB a row in all, stay near 70 MB (twice as long, with 16k pieces,
-#: was 4% slower end to end: the pipeline fills and drains longer).
+#: arrays, about 1 kB a row in all, stay near 70 MB (twice as long was 4% slower end to
+#: end with 16k pieces).
 CHUNK_SAMPLES = 1 << 16
 
 ProgressCallback = Callable[[int, int], None]
