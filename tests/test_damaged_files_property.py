@@ -97,13 +97,17 @@ SESSION_DATASETS = (
 )
 SESSION_GROUPS = ("samples", "events", "references")
 SESSION_TIMES = ("samples/t", "events/t")
-SESSION_ATTRS = (
+#: Root attributes every wiggle file has (h5format.write_root_attrs).
+ROOT_ATTRS = (
     "format",
     "format_version",
     "software_version",
     "created",
     "params",
     "conventions",
+)
+SESSION_ATTRS = (
+    *ROOT_ATTRS,
     "source",
     "rate_hz",
     "participant",
@@ -131,12 +135,7 @@ PROFILE_DATASETS = (
 PROFILE_GROUPS = ("trials", "references")
 PROFILE_TIMES = ("t", "trials/t_start", "trials/t_end")
 PROFILE_ATTRS = (
-    "format",
-    "format_version",
-    "software_version",
-    "created",
-    "params",
-    "conventions",
+    *ROOT_ATTRS,
     "source_file",
     "source_sha256",
     "rate_hz",
