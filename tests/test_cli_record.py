@@ -177,7 +177,13 @@ def test_udp_device_that_disappears_stops_with_session_kept(tmp_path):
     assert s.samples.t[-1] == pytest.approx(t_fresh, abs=5e-4)
     held = int(lines[0].split(" rows after it")[0].rsplit(" ", 1)[-1])
     assert 80 <= held <= 110  # ~1 s at 100 Hz
-    assert np.all(np.any(np.diff(s.samples.device[-20:], axis=0) != 0, axis=1))
+    # No held rows stored: the last row is a new sample, and no run of repeated rows comes
+    # near the ~100 the timeout held (a short one is a tick that found no new packet on a
+    # loaded machine, a gap of the sender's, not the device lost).
+    new = np.any(np.diff(s.samples.device, axis=0) != 0, axis=1)
+    assert new[-1]
+    runs = np.diff(np.flatnonzero(np.concatenate([[True], new, [True]])))
+    assert runs.max() <= 10, runs.max()
     # the sine on x reached the session: device deviation amplitude ~ 2 cm
     assert 0.015 < np.abs(s.samples.device[:, 0]).max() < 0.025
     # the last force the recorder sent restored toward zero (opposite to the deviation)
