@@ -8,7 +8,7 @@ Measured in one run, on the same random session (100 Hz, L = 100):
   and frame as the others (timed on a subset, reported per sample);
 - numpy baseline: cumulative-sum covariance + batched ``np.linalg.eigh`` + einsum rebuild,
   the straightforward vectorised implementation;
-- kernel: ``wiggle.method.stiffness_batch`` (windowed covariance -> K, axes, frames), with
+- kernel: ``wiggle.method.kernel.stiffness_batch`` (windowed covariance -> K, axes, frames), with
   its default threads (one per CPU, here 2) and, as "kernel, 1 thread", on one;
 - end to end: ``wiggle.compute.compute_profile`` (read session .h5, compute, write profile .h5);
 - I/O floor: what ``compute`` cannot avoid, on the same files: read ``t``, ``marker`` and
@@ -16,7 +16,7 @@ Measured in one run, on the same random session (100 Hz, L = 100):
   the profile's size (every dataset, same dtypes) into a fresh HDF5 file as
   ``ProfileWriter`` writes them; end to end is printed as a multiple of it, and of the
   floor written by h5py (chunked, with and without its chunk cache);
-- streaming: ``wiggle.method.LiveStiffness.push``, per sample (the live loop's cost);
+- streaming: ``wiggle.method.kernel.LiveStiffness.push``, per sample (the live loop's cost);
 - memory: ``wiggle compute`` in a fresh process on a ``--rss-samples`` session (default
   1e7), its peak RSS (``VmHWM`` of the child), beside the same process importing the
   package and doing nothing (the floor).
@@ -39,13 +39,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from wiggle import h5format
 from wiggle.compute import CHUNK_SAMPLES, compute_profile
-from wiggle.method import LiveStiffness, default_threads, stiffness_batch
+from wiggle.files import h5format
+from wiggle.files.profile import DEFAULT_CHUNK_ROWS as PROFILE_CHUNK_ROWS
+from wiggle.files.session import Samples, Session, SessionInfo, write_session
+from wiggle.method.kernel import LiveStiffness, default_threads, stiffness_batch
+from wiggle.method.stiffness import compliance_semi_axes, stiffness_gain
 from wiggle.params import Params
-from wiggle.profile import DEFAULT_CHUNK_ROWS as PROFILE_CHUNK_ROWS
-from wiggle.session import Samples, Session, SessionInfo, write_session
-from wiggle.stiffness import compliance_semi_axes, stiffness_gain
 
 
 def naive(p: np.ndarray, window: int, params: Params) -> np.ndarray:
@@ -247,9 +247,9 @@ def stages(p: np.ndarray, window: int, params: Params, repeat: int) -> None:
     """The passes issue 17 moved or changed, each timed alone on the same rows (medians):
     what the end-to-end path paid before, and what it pays now."""
     from wiggle.compute import _ValidRanges
-    from wiggle.haptics import haptic_stiffness
-    from wiggle.provenance import file_sha256
-    from wiggle.rotations import SHEPPERD_WORK_ROWS, shepperd_components
+    from wiggle.files.provenance import file_sha256
+    from wiggle.method.haptics import haptic_stiffness
+    from wiggle.method.rotations import SHEPPERD_WORK_ROWS, shepperd_components
 
     n = len(p)
     batch = stiffness_batch(p, window, params.method)
@@ -410,7 +410,7 @@ def io_floor(src: Path, out: Path, n: int, chunk: int = CHUNK_SAMPLES, how: str 
 
 def write_big_session(path: Path, n: int, params: Params, chunk: int = 1 << 18) -> None:
     """A session of ``n`` random samples, written chunk by chunk (constant memory)."""
-    from wiggle.session import SessionWriter
+    from wiggle.files.session import SessionWriter
 
     rng = np.random.default_rng(2)
     with SessionWriter(

@@ -56,7 +56,7 @@ def build_stub(tmp: Path) -> Path:
     if cc is None:
         sys.exit("no C compiler for the libHD stub")
     out = tmp / "libHD.so"
-    src = ROOT / "tests" / "stub_hd" / "hd_stub.c"
+    src = ROOT / "tests" / "devices" / "stub_hd" / "hd_stub.c"
     subprocess.run(
         [cc, "-shared", "-fPIC", "-O2", "-o", str(out), str(src), "-lpthread", "-lm"], check=True
     )

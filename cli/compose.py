@@ -6,8 +6,8 @@ from pathlib import Path
 
 import typer
 
-from wiggle.compose import DEFAULT_TOLERANCE_M, compose_files
-from wiggle.references import load_reference_set
+from wiggle.authoring.compose import DEFAULT_TOLERANCE_M, compose_files
+from wiggle.study.references import load_reference_set
 from wiggle_cli.console import out, warn
 
 

@@ -10,8 +10,9 @@ from rich.table import Table
 
 from wiggle.batch import compute_many
 from wiggle.compute import ComputeSummary, compute_profile
-from wiggle.csv_import import Trajectory, load_trajectory
-from wiggle.params import Params, load_params
+from wiggle.files.csv_import import Trajectory, load_trajectory
+from wiggle.files.parameters import load_params
+from wiggle.params import Params
 from wiggle_cli.console import err, fail, out, progress_bar, warn
 
 PROGRESS_MIN_SAMPLES = 200_000

@@ -152,7 +152,7 @@ def run_main(app: object) -> None:
         if _disk_full(exc):
             # HDF5 keeps the failed file's buffers and crashes flushing them at exit: the
             # outputs are already removed, so leave without its shutdown.
-            from wiggle.output import remove_temporaries
+            from wiggle.files.output import remove_temporaries
 
             remove_temporaries()
             sys.stdout.flush()

@@ -7,18 +7,18 @@ from pathlib import Path
 
 import typer
 
-from wiggle.compose import compose_files
+from wiggle.authoring.compose import compose_files
 from wiggle.compute import compute_profile
 from wiggle.export import ExportOptions, export_profile
-from wiggle.output import atomic_output, check_output
-from wiggle.references import (
+from wiggle.files.output import atomic_output, check_output
+from wiggle.study.references import (
     ReferenceSet,
     across_conditions,
     dump_reference_set,
     first_repetitions,
     load_reference_set,
 )
-from wiggle.scoring import score_files
+from wiggle.study.scoring import score_files
 from wiggle_cli.compute import print_compute_summary
 from wiggle_cli.console import fail, heading, out
 from wiggle_cli.export import print_export_result

@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 from typer.core import TyperCommand
 
-from wiggle.edit import Operation, Smooth, Splice, TimeScale, Trim, edit_file, parse_span
+from wiggle.authoring.edit import Operation, Smooth, Splice, TimeScale, Trim, edit_file, parse_span
 from wiggle_cli.console import out
 
 _ORDER = "wiggle.option_order"

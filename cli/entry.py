@@ -28,7 +28,7 @@ _rearm = signal.SIGINT
 
 def _stop(signum: int, frame: FrameType | None) -> None:
     global _said
-    from wiggle.output import defer_signal
+    from wiggle.files.output import defer_signal
 
     if defer_signal(signum):
         return  # inside a clean-up or a short write: it comes back right after
@@ -72,7 +72,7 @@ def main() -> None:
     import numpy as np
 
     np.seterr(all="ignore")
-    from wiggle.output import remove_temporaries
+    from wiggle.files.output import remove_temporaries
     from wiggle_cli.app import main as app_main
 
     try:

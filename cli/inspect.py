@@ -8,7 +8,7 @@ import typer
 from rich.table import Table
 from rich.text import Text
 
-from wiggle.describe import describe
+from wiggle.inspect.describe import describe
 from wiggle_cli.console import out, warn
 
 

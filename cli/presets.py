@@ -7,7 +7,7 @@ import sys
 import typer
 from rich.table import Table
 
-from wiggle.presets import find_preset, list_presets
+from wiggle.files.presets import find_preset, list_presets
 from wiggle_cli.console import out
 
 presets_app = typer.Typer(

@@ -10,13 +10,13 @@ from pathlib import Path
 import typer
 from rich.live import Live
 
-from wiggle.csv_import import load_trajectory
 from wiggle.devices.factory import SourceSpecError, open_source
-from wiggle.output import check_output, output_lock
-from wiggle.params import load_params
+from wiggle.files.csv_import import load_trajectory
+from wiggle.files.output import check_output, output_lock
+from wiggle.files.parameters import load_params
 from wiggle.recorder import Recorder, RecordOptions, RecordSummary
-from wiggle.references import check_demonstrable, load_reference_set, shuffled
 from wiggle.refine import Prior
+from wiggle.study.references import check_demonstrable, load_reference_set, shuffled
 from wiggle_cli.console import err, fail, out, progress_bar, warn
 from wiggle_cli.live_view import render_status
 

@@ -6,9 +6,9 @@ from pathlib import Path
 
 import typer
 
+from wiggle.files.output import atomic_output
 from wiggle.limits import MAX_REPETITIONS
-from wiggle.output import atomic_output
-from wiggle.references import PROTOCOLS, dump_reference_set
+from wiggle.study.references import PROTOCOLS, dump_reference_set
 from wiggle_cli.console import out
 
 #: What each protocol is, for the header of its file.

@@ -20,8 +20,8 @@ import typer
 from rich.table import Table
 from rich.text import Text
 
-from wiggle.output import atomic_output, check_output
-from wiggle.scoring import (
+from wiggle.files.output import atomic_output, check_output
+from wiggle.study.scoring import (
     DEFAULT_BY,
     METRICS,
     ScoreReport,
@@ -29,7 +29,7 @@ from wiggle.scoring import (
     report_json,
     score_files,
 )
-from wiggle.statistics import ALL, GroupSummary, TestResult
+from wiggle.study.statistics import ALL, GroupSummary, TestResult
 from wiggle_cli.console import out, warn
 
 FORMATS = ("table", "csv", "json")

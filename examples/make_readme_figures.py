@@ -23,13 +23,13 @@ from pathlib import Path
 import numpy as np
 
 from wiggle.compute import compute_profile
-from wiggle.csv_import import Trajectory
 from wiggle.devices.sim import SimulatedOperator
-from wiggle.params import load_params
+from wiggle.files.csv_import import Trajectory
+from wiggle.files.parameters import load_params
+from wiggle.files.session import SessionReader
 from wiggle.plots import FigureSize, plot_ellipsoids, plot_profile, plot_scores
 from wiggle.recorder import Recorder, RecordOptions
-from wiggle.references import ReferenceSet, first_repetitions, icar2021_references
-from wiggle.session import SessionReader
+from wiggle.study.references import ReferenceSet, first_repetitions, icar2021_references
 
 REPO = Path(__file__).resolve().parent.parent
 FIG3_CSV = REPO / "profiles" / "examples" / "fig3.csv"

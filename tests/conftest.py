@@ -137,7 +137,7 @@ def wiggle_session_csv(path: Path, n: int = 350, seed: int = 1, rate: float = 10
 
 def make_samples(n: int = 300, seed: int = 0, rate: float = 100.0, with_optional: bool = True):
     """Samples with every field filled with distinctive non-zero values."""
-    from wiggle.session import Samples
+    from wiggle.files.session import Samples
 
     rng = np.random.default_rng(seed)
     t = 2.0 + np.arange(n) / rate
@@ -163,8 +163,8 @@ def make_samples(n: int = 300, seed: int = 0, rate: float = 100.0, with_optional
 @pytest.fixture
 def session_file(tmp_path):
     """A complete session .h5 (300 samples, every field, two trials, a reference set)."""
+    from wiggle.files.session import Session, SessionInfo, events_from_buttons, write_session
     from wiggle.params import Params
-    from wiggle.session import Session, SessionInfo, events_from_buttons, write_session
 
     samples = make_samples()
     events = events_from_buttons(samples.t, samples.buttons)

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from conftest import FIG3_CSV, REPO, fig3_sigma, make_samples, write_csv
 
+from wiggle.files.session import Session, SessionInfo, SessionWriter, write_session
 from wiggle.params import Params
-from wiggle.session import Session, SessionInfo, SessionWriter, write_session
 
 
 @pytest.fixture(scope="module")

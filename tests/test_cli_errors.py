@@ -11,8 +11,8 @@ import pytest
 from conftest import assert_one_line_error, make_samples, wiggle_session_csv
 
 from wiggle.compute import compute_profile
+from wiggle.files.session import Session, SessionInfo, write_session
 from wiggle.params import Params
-from wiggle.session import Session, SessionInfo, write_session
 
 HEADER = "t,marker_x,marker_y,marker_z,ee_x,ee_y,ee_z"
 ROW = "0.00,0.5,0.0,0.4,0.5,0.0,0.4"

@@ -14,7 +14,7 @@ import h5py
 import numpy as np
 import pytest
 
-from wiggle.session import SessionReader, read_session
+from wiggle.files.session import SessionReader, read_session
 
 ROOT = Path(__file__).resolve().parent.parent
 WIGGLE = str(Path(sys.executable).parent / "wiggle")
@@ -212,7 +212,7 @@ def test_demo_runs_the_whole_pipeline(tmp_path):
     np.testing.assert_allclose(np.diff(rows[:, 0]), 0.001, atol=1e-9)  # 1 kHz
     assert "margin" in res.stdout
     # 5: a 1-DoF x and a 1-DoF z demonstration composed into a 2-DoF profile, scored
-    from wiggle.profile import read_profile
+    from wiggle.files.profile import read_profile
 
     d = tmp_path / "demo"
     composed = read_profile(d / "composed-xz.profile.h5")

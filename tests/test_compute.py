@@ -13,8 +13,15 @@ from scipy.spatial.transform import Rotation
 
 from wiggle.compute import compute_profile
 from wiggle.errors import InputError, OutputExistsError
-from wiggle.params import Params, load_params
-from wiggle.session import Session, SessionInfo, SessionWriter, events_from_buttons, write_session
+from wiggle.files.parameters import load_params
+from wiggle.files.session import (
+    Session,
+    SessionInfo,
+    SessionWriter,
+    events_from_buttons,
+    write_session,
+)
+from wiggle.params import Params
 
 DATASETS = ("t", "position", "stiffness", "axes", "rotation", "valid", "haptic_stiffness")
 
@@ -129,7 +136,7 @@ def test_params_argument_overrides_stored(tmp_path):
 def test_trajectory_gives_position(tmp_path):
     csv = wiggle_session_csv(tmp_path / "s.csv", n=150)
     traj = write_csv(tmp_path / "traj.csv", "t,x,y,z", [[0.0, 0, 0, 0], [1.0, 1.0, -1.0, 2.0]])
-    from wiggle.csv_import import load_trajectory
+    from wiggle.files.csv_import import load_trajectory
 
     out = tmp_path / "p.h5"
     summary = compute_profile(csv, out, trajectory=load_trajectory(traj))

@@ -16,9 +16,9 @@ import pytest
 from conftest import FIG3_CSV
 
 from wiggle.compute import compute_profile
+from wiggle.files.profile import read_profile
+from wiggle.files.session import Samples, SessionInfo, SessionWriter
 from wiggle.params import Params
-from wiggle.profile import read_profile
-from wiggle.session import Samples, SessionInfo, SessionWriter
 
 SAVED = Path(__file__).parent / "data" / "compute_before_issue17.npz"
 COLUMNS = (
@@ -58,7 +58,7 @@ def test_compute_is_bit_for_bit_what_it_was(tmp_path, name, chunk):
 def test_an_error_in_the_append_thread_reaches_the_caller_and_leaves_nothing(tmp_path, monkeypatch):
     """The writes run in a thread beside the kernel: their errors must still end compute
     with the error (not a hang, not a half-written file)."""
-    import wiggle.profile as profile_module
+    import wiggle.files.profile as profile_module
     from wiggle.errors import WiggleError
 
     real = profile_module.ProfileWriter.append
@@ -124,7 +124,7 @@ def column_hashes(profile_path: Path) -> dict[str, str]:
 
 def large_cases(tmp: Path) -> dict[str, dict[str, str]]:
     """Column hashes of compute on the large session, alone and with a trajectory."""
-    from wiggle.csv_import import load_trajectory
+    from wiggle.files.csv_import import load_trajectory
 
     src = random_session(tmp / "large.h5", LARGE_SAMPLES)
     compute_profile(src, tmp / "p.h5")

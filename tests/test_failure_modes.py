@@ -17,8 +17,8 @@ import pytest
 from conftest import FIG3_CSV, assert_one_line_error, make_samples
 
 from wiggle.compute import compute_profile
+from wiggle.files.session import SessionInfo, SessionWriter, read_session
 from wiggle.params import Params
-from wiggle.session import SessionInfo, SessionWriter, read_session
 
 WIGGLE = str(Path(sys.executable).parent / "wiggle")
 
@@ -46,7 +46,7 @@ def files(tmp_path_factory):
         f"import sys; sys.path.insert(0, {here!r})\n"
         "from conftest import make_samples\n"
         "from wiggle.params import Params\n"
-        "from wiggle.session import SessionInfo, SessionWriter\n"
+        "from wiggle.files.session import SessionInfo, SessionWriter\n"
         f"w = SessionWriter({str(crashed)!r}, SessionInfo(rate_hz=100.0), Params())\n"
         "w.append(make_samples(n=400)); w.flush()\n"
         "import os; os._exit(0)\n"
@@ -142,7 +142,7 @@ def test_record_force_does_not_delete_a_recording_in_progress(tmp_path):
 
 @pytest.fixture(scope="module")
 def big_session(tmp_path_factory):
-    from wiggle.session import Session, write_session
+    from wiggle.files.session import Session, write_session
 
     d = tmp_path_factory.mktemp("big")
     path = d / "big.h5"

@@ -21,12 +21,12 @@ import numpy as np
 import pytest
 from conftest import assert_one_line_error, make_samples
 
-import wiggle.session as session_module
+import wiggle.files.session as session_module
 from wiggle.compute import compute_profile
 from wiggle.errors import InputError
+from wiggle.files.rawlog import RECORD_DTYPE, RawLog, is_raw_log, raw_log_path
+from wiggle.files.session import SessionInfo, SessionReader, SessionWriteError, SessionWriter
 from wiggle.params import Params
-from wiggle.rawlog import RECORD_DTYPE, RawLog, is_raw_log, raw_log_path
-from wiggle.session import SessionInfo, SessionReader, SessionWriteError, SessionWriter
 
 WIGGLE = str(Path(sys.executable).parent / "wiggle")
 FIELDS = ("t", "device", "marker", "ee", "buttons", "stiffness", "force")
@@ -196,7 +196,7 @@ def test_a_broken_hdf5_beside_its_raw_log_is_read_from_the_raw_log(tmp_path):
         f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r})\n"
         "from conftest import make_samples\n"
         "from wiggle.params import Params\n"
-        "from wiggle.session import SessionInfo, SessionWriter\n"
+        "from wiggle.files.session import SessionInfo, SessionWriter\n"
         f"w = SessionWriter({str(path)!r}, SessionInfo(rate_hz=100.0), Params())\n"
         "w.append(make_samples(n=400)); w.flush()\n"
         "import os; os._exit(0)\n"
@@ -254,7 +254,7 @@ def test_an_input_error_under_a_file_size_limit_is_the_error_reported(tmp_path):
     """compute allocates the profile's datasets when it makes the file, so closing a
     profile given up half-way extends it to its full size, which a file-size limit
     refuses: the error reported must still be the input's (a NaN row), not the close's."""
-    from wiggle.session import Session, write_session
+    from wiggle.files.session import Session, write_session
 
     clean, src = tmp_path / "clean.h5", tmp_path / "s.h5"
     write_session(clean, Session(make_samples(n=200_000), SessionInfo(rate_hz=100.0)), Params())

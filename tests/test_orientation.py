@@ -13,14 +13,14 @@ from conftest import FIG3_CSV, write_csv
 from scipy.spatial.transform import Rotation, Slerp
 
 from wiggle.compute import compute_profile
-from wiggle.csv_import import load_trajectory
 from wiggle.devices.sim import SimulatedOperator
 from wiggle.errors import InputError
+from wiggle.files.csv_import import load_trajectory
+from wiggle.files.profile import read_profile
+from wiggle.files.session import read_session
+from wiggle.method.rotations import continuous_quaternions, slerp
 from wiggle.params import Params
-from wiggle.profile import read_profile
 from wiggle.recorder import Recorder, RecordOptions
-from wiggle.rotations import continuous_quaternions, slerp
-from wiggle.session import read_session
 
 #: A Franka-like "flange down" orientation: 180 degrees about x (the tool points at -z).
 FLANGE_DOWN = np.array([1.0, 0.0, 0.0, 0.0])
@@ -192,7 +192,11 @@ def test_quaternions_are_the_table_formulation_bit_for_bit():
     (identity, half turns about the axes and diagonals, quarter turns)."""
     from scipy.spatial.transform import Rotation
 
-    from wiggle.rotations import SHEPPERD_WORK_ROWS, quaternion_from_matrix, shepperd_components
+    from wiggle.method.rotations import (
+        SHEPPERD_WORK_ROWS,
+        quaternion_from_matrix,
+        shepperd_components,
+    )
 
     rots = [Rotation.random(20_000, random_state=4).as_matrix()]
     axes = np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 0], [1, 0, 1], [0, 1, 1], [1, 1, 1]])

@@ -9,10 +9,11 @@ import pytest
 from wiggle.compute import compute_profile
 from wiggle.devices.base import DeviceLost, DeviceSample
 from wiggle.devices.sim import SimulatedOperator
-from wiggle.params import Params, load_params
+from wiggle.files.parameters import load_params
+from wiggle.files.session import read_session
+from wiggle.params import Params
 from wiggle.recorder import Recorder, RecordOptions
-from wiggle.references import first_repetitions, icar2021_references
-from wiggle.session import read_session
+from wiggle.study.references import first_repetitions, icar2021_references
 
 STUDY = "study-icar2021"  # the shipped preset, by name
 

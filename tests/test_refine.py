@@ -24,9 +24,9 @@ import scipy.linalg
 
 from wiggle.compute import compute_profile
 from wiggle.errors import InputError
-from wiggle.profile import read_profile
+from wiggle.files.profile import read_profile
+from wiggle.files.session import read_session
 from wiggle.refine import OverwriteBlend
-from wiggle.session import read_session
 
 WIGGLE = str(Path(sys.executable).parent / "wiggle")
 SPAN = (5.0, 12.0)

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from wiggle.compute import ComputeSummary, compute_profile
-from wiggle.csv_import import Trajectory
 from wiggle.errors import WiggleError
+from wiggle.files.csv_import import Trajectory
 from wiggle.params import Params
 
 PROFILE_SUFFIX = ".profile.h5"

@@ -17,20 +17,32 @@ from typing import Any
 
 import numpy as np
 
-from wiggle import provenance
-from wiggle.csv_import import Trajectory, load_csv_session
 from wiggle.errors import InputError
-from wiggle.h5format import input_file, sniff_format
-from wiggle.haptics import haptic_stiffness
-from wiggle.method import PIECE_ROWS, BatchKernel, default_threads, piece_rows_for, piece_step
-from wiggle.output import atomic_output, check_output
+from wiggle.files import provenance
+from wiggle.files.csv_import import Trajectory, load_csv_session
+from wiggle.files.h5format import input_file, sniff_format
+from wiggle.files.output import atomic_output, check_output
+from wiggle.files.profile import (
+    BackgroundAppender,
+    Profile,
+    ProfileInfo,
+    ProfileWriter,
+    read_profile,
+)
+from wiggle.files.provenance import FileHash, operation
+from wiggle.files.session import FORMAT as SESSION_FORMAT
+from wiggle.files.session import Samples, Session, SessionReader, trials_from_events
+from wiggle.method.haptics import haptic_stiffness
+from wiggle.method.kernel import (
+    PIECE_ROWS,
+    BatchKernel,
+    default_threads,
+    piece_rows_for,
+    piece_step,
+)
+from wiggle.method.stiffness import batch_rows, empty_batch
 from wiggle.params import Params
-from wiggle.profile import BackgroundAppender, Profile, ProfileInfo, ProfileWriter, read_profile
-from wiggle.provenance import FileHash, operation
 from wiggle.refine import Prior, Refinement, overwrite_spans
-from wiggle.session import FORMAT as SESSION_FORMAT
-from wiggle.session import Samples, Session, SessionReader, trials_from_events
-from wiggle.stiffness import batch_rows, empty_batch
 
 #: Rows per chunk, rounded down to a whole number of the kernel's pieces (of windows, for
 #: smaller chunks): four pieces of one kernel thread, two of several, while a chunk's

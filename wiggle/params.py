@@ -1,4 +1,4 @@
-"""Method, haptic-feedback and device parameters, loaded from TOML presets.
+"""Method, haptic-feedback and device parameters: the dataclasses and their validation.
 
 A parameter file has three tables; every key carries its unit in its name::
 
@@ -21,8 +21,10 @@ A parameter file has three tables; every key carries its unit in its name::
     frame = "identity"            # device-to-base rotation: "identity", "touch" or [qx, qy, qz, qw]
     scale = "auto"                # s, marker metres per device metre; "auto" = sqrt(2) sigma_max / x_hd
 
-Every value is validated on load; a bad key or value raises :class:`~wiggle.errors.InputError`
-naming it. Quaternions are (x, y, z, w).
+Every value is validated when built (:meth:`Params.from_dict`); a bad key or value raises
+:class:`~wiggle.errors.InputError` naming it. Quaternions are (x, y, z, w). Files and presets
+are read by :func:`wiggle.files.parameters.load_params`; this module reads no file, so the
+method can depend on it.
 """
 
 from __future__ import annotations
@@ -42,8 +44,6 @@ from wiggle.limits import (
     MAX_STIFFNESS_N_PER_M,
     MAX_WINDOW_SAMPLES,
 )
-from wiggle.presets import resolve
-from wiggle.toml_file import read_toml
 
 #: Device-to-base rotation of the OpenHaptics frame (x right, y up, z toward the user) for an
 #: operator facing the robot's workspace: x_d -> -y, y_d -> z, z_d -> -x. Row-major 3x3.
@@ -159,27 +159,6 @@ class Params:
         data = self.to_dict()
         data["method"].update(changes)
         return _build(data, self.origin, None)
-
-
-def load_params(path: str | Path | None = None) -> Params:
-    """Load and validate a parameter file or preset; ``None`` gives the ``default`` preset's values.
-
-    Parameters
-    ----------
-    path : a TOML file, or the name of a shipped parameter preset (``"study-icar2021"``);
-        an existing file wins over a preset of the same name.
-
-    Raises
-    ------
-    InputError
-        when the file cannot be read, is not TOML, or has an unknown or bad key; or when a
-        bare name is no preset.
-    """
-    if path is None:
-        return Params()
-    path = resolve(path, "params")
-    data = read_toml(path, "parameter file")
-    return _build(data, str(path), path)
 
 
 _SECTIONS = {"method": MethodParams, "haptic": HapticParams, "device": DeviceParams}

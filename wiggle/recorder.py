@@ -9,7 +9,7 @@ At the parameters' rate, each tick::
     rising edge of button 1                  ends the trial; the next reference is presented
     append the row                           flushed to disk at least once a second
 
-The session is written crash-safe (:class:`~wiggle.session.SessionWriter`): after a
+The session is written crash-safe (:class:`~wiggle.files.session.SessionWriter`): after a
 ``kill -9`` it holds every sample but at most the last second's. A stop request
 (Ctrl-C, SIGTERM), the end of the references, ``duration_s`` or a lost device end the
 loop cleanly: zero force is sent, the session is closed and marked complete.
@@ -27,13 +27,13 @@ from typing import Any
 
 import numpy as np
 
-from wiggle.csv_import import Trajectory
 from wiggle.devices.base import DeviceLost, DeviceSource, OperatorView
-from wiggle.haptics import haptic_stiffness, marker_from_device, restoring_force
-from wiggle.method import LiveStiffness
-from wiggle.metrics import orientation_accuracy, orientation_error, size_accuracy
+from wiggle.files.csv_import import Trajectory
+from wiggle.files.session import BUTTON_DONE, Samples, SessionInfo, SessionWriter
+from wiggle.method.haptics import haptic_stiffness, marker_from_device, restoring_force
+from wiggle.method.kernel import LiveStiffness
+from wiggle.method.stiffness import StiffnessSample, principal_from_stiffness
 from wiggle.params import Params
-from wiggle.references import ReferenceSet
 from wiggle.refine import (
     BUTTON_OVERWRITE,
     OVERWRITE_END,
@@ -41,8 +41,8 @@ from wiggle.refine import (
     LiveRefinement,
     Prior,
 )
-from wiggle.session import BUTTON_DONE, Samples, SessionInfo, SessionWriter
-from wiggle.stiffness import StiffnessSample, principal_from_stiffness
+from wiggle.study.metrics import orientation_accuracy, orientation_error, size_accuracy
+from wiggle.study.references import ReferenceSet
 
 
 @dataclass(frozen=True)

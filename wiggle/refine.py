@@ -29,14 +29,14 @@ from pathlib import Path
 
 import numpy as np
 
-from wiggle.blend import blend
 from wiggle.errors import InputError
+from wiggle.files.profile import Profile, read_profile
+from wiggle.files.profile_columns import columns_at, columns_from_stiffness
+from wiggle.files.provenance import file_sha256
+from wiggle.files.session import Events
+from wiggle.method.blend import blend
+from wiggle.method.spd import expm_sym, logm_spd
 from wiggle.params import Params
-from wiggle.profile import Profile, read_profile
-from wiggle.profile_columns import columns_at, columns_from_stiffness
-from wiggle.provenance import file_sha256
-from wiggle.session import Events
-from wiggle.spd import expm_sym, logm_spd
 
 #: bit 1: button 2 held = overwrite the prior ("record")
 BUTTON_OVERWRITE = 2
@@ -98,7 +98,7 @@ class Prior:
         return expm_sym((1.0 - w) * self._logs[i - 1] + w * self._logs[i])
 
     def columns_at(self, t: np.ndarray) -> dict[str, np.ndarray]:
-        """The prior's columns at times ``t`` (see :func:`wiggle.profile_columns.columns_at`)."""
+        """The prior's columns at times ``t`` (see :func:`wiggle.files.profile_columns.columns_at`)."""
         return columns_at(self.profile, t, self.params)
 
 

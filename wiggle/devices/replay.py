@@ -1,7 +1,7 @@
 """Replay of a recorded CSV as a device (``--source csv:PATH``).
 
-The file is one of the session CSV column sets of :mod:`wiggle.csv_import` (DESIGN.md
-section 4), parsed by :func:`~wiggle.csv_import.load_csv_session` so that a bad file fails
+The file is one of the session CSV column sets of :mod:`wiggle.files.csv_import` (DESIGN.md
+section 4), parsed by :func:`~wiggle.files.csv_import.load_csv_session` so that a bad file fails
 with the same one-line error as ``wiggle compute``:
 
 - ``t, dev_x, dev_y, dev_z`` — the device deviation as recorded;
@@ -22,8 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from wiggle.csv_import import load_csv_session
 from wiggle.devices.base import DeviceSample, OperatorView
+from wiggle.files.csv_import import load_csv_session
 from wiggle.params import Params
 
 #: Loop times within this of a row's time stamp count as reaching it (s): ``t_i - t_0`` of
@@ -44,7 +44,7 @@ class CsvReplaySource:
     Raises
     ------
     InputError
-        naming the file and line, for anything :func:`~wiggle.csv_import.load_csv_session`
+        naming the file and line, for anything :func:`~wiggle.files.csv_import.load_csv_session`
         rejects.
     """
 

@@ -34,7 +34,7 @@ import numpy as np
 from wiggle.export.checks import BOUND_RTOL, Span, sample_spans
 from wiggle.export.damping import DampingModel
 from wiggle.export.stability import interval_margin, kronander_billard, rates
-from wiggle.spd import spectral_norm, symmetrise
+from wiggle.method.spd import spectral_norm, symmetrise
 
 ALPHA_FRACTION = 0.9
 DELTA_FRACTION = 1e-3

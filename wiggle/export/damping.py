@@ -35,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from wiggle.spd import congruence, sqrtm_spd, symmetrise
+from wiggle.method.spd import congruence, sqrtm_spd, symmetrise
 
 #: The default scalar mass, kg.
 DEFAULT_MASS_KG = 1.0

@@ -32,9 +32,9 @@ from wiggle.export.layouts import LAYOUTS, BagSamples, layout_messages
 from wiggle.export.pipeline import ExportOptions, Prepared, prepare, refusal_hint, start_ns
 from wiggle.export.rosbag import MessageFactory, check_bag_output, write_bag
 from wiggle.export.sidecar import build_sidecar, sidecar_path
-from wiggle.output import atomic_output, check_output, refuse_inputs
-from wiggle.profile import read_profile
-from wiggle.provenance import file_sha256
+from wiggle.files.output import atomic_output, check_output, refuse_inputs
+from wiggle.files.profile import read_profile
+from wiggle.files.provenance import file_sha256
 
 
 @dataclass(frozen=True)

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from wiggle.rotations import continuous_quaternions
+from wiggle.method.rotations import continuous_quaternions
 
 #: Eigenvalues closer than this (relative to the larger) count as equal: the frame is free.
 DEGENERATE_RTOL = 1e-9

@@ -53,10 +53,10 @@ from wiggle.export.frames import PrincipalFrames, track_frames
 from wiggle.export.resample import Samples, resample, time_scaled
 from wiggle.export.stability import StabilityResult
 from wiggle.export.targets import TARGETS, Target, get_target
+from wiggle.files.profile import Profile
 from wiggle.limits import MAX_RATE_HZ
+from wiggle.method.spd import symmetrise
 from wiggle.params import Params
-from wiggle.profile import Profile
-from wiggle.spd import symmetrise
 
 FORMATS = ("matrix", "principal", "diagonal", "json", "npz", "rosbag2", "rosbag1")
 #: ROS bags: a ROS 2 bag directory, a ROS 1 ``.bag`` file.

@@ -29,8 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from wiggle.limits import MAX_EXPORT_SAMPLES
-from wiggle.rotations import continuous_quaternions, slerp
-from wiggle.spd import expm_sym, logm_spd
+from wiggle.method.rotations import continuous_quaternions, slerp
+from wiggle.method.spd import expm_sym, logm_spd
 
 #: A grid point this close to a source sample, in output periods, takes the sample exactly.
 HIT_TOL = 1e-6

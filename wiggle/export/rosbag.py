@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from wiggle.errors import InputError, OutputExistsError
-from wiggle.output import atomic_output, held_signals
+from wiggle.files.output import atomic_output, held_signals
 
 SIDECAR_NAME = "wiggle.meta.json"
 BAG_VERSION = 8

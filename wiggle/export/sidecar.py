@@ -24,7 +24,7 @@ from wiggle.export.encodings import COLUMNS, with_orientation
 from wiggle.export.frames import NEAR_EQUAL_RTOL
 from wiggle.export.pipeline import DAMPING_RATIO_RTOL, Prepared
 from wiggle.export.resample import HIT_TOL
-from wiggle.profile import Profile
+from wiggle.files.profile import Profile
 
 FORMAT = "wiggle-export"
 FORMAT_VERSION = 1

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from wiggle.spd import lambda_max_sym6, sym6
+from wiggle.method.spd import lambda_max_sym6, sym6
 
 #: Golden-section search stops when the bracket is this fraction of (0, α_max).
 ALPHA_RTOL = 1e-6

@@ -16,7 +16,7 @@ from types import ModuleType
 from typing import TYPE_CHECKING, Any
 
 from wiggle.errors import InputError, WiggleError
-from wiggle.output import atomic_output, check_output
+from wiggle.files.output import atomic_output, check_output
 
 if TYPE_CHECKING:  # only for annotations: importing matplotlib here would make it required
     from matplotlib.figure import Figure
@@ -171,7 +171,7 @@ def new_figure(size: FigureSize) -> Figure:
 def save_figure(fig: Figure, path: str | Path, force: bool = False) -> str:
     """Write a figure to ``path`` atomically, in the format its suffix names.
 
-    The temporary file :func:`wiggle.output.atomic_output` writes to ends in ``.part``, so
+    The temporary file :func:`wiggle.files.output.atomic_output` writes to ends in ``.part``, so
     the format is passed to matplotlib explicitly rather than left to its suffix guess.
 
     Parameters

@@ -38,6 +38,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from wiggle.errors import InputError
+from wiggle.files.profile import Profile, read_profile
 from wiggle.plots.backend import (
     FigureSize,
     PlotResult,
@@ -48,8 +49,7 @@ from wiggle.plots.backend import (
 )
 from wiggle.plots.profile_plot import profile_params
 from wiggle.plots.style import FONT_SIZE, stiffness_colorbar, stiffness_colours
-from wiggle.profile import Profile, read_profile
-from wiggle.scoring import TrialScore, score_profile, stored_references
+from wiggle.study.scoring import TrialScore, score_profile, stored_references
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -375,7 +375,7 @@ def trials_figure(
     InputError
         for a profile without trials or without a stored reference set, a selected trial
         that is not in the profile, more than :data:`MAX_TRIALS` selected, or anything
-        scoring refuses (:func:`wiggle.scoring.score_profile`).
+        scoring refuses (:func:`wiggle.study.scoring.score_profile`).
     """
     if not profile.trials:
         raise InputError(profile.path, "has no trials to draw (--view trials)", "group /trials")

@@ -24,6 +24,9 @@ import numpy as np
 
 from wiggle.compute import open_session_input
 from wiggle.errors import InputError
+from wiggle.files.profile import Profile, read_profile
+from wiggle.files.provenance import file_sha256
+from wiggle.files.session import SessionReader
 from wiggle.params import Params
 from wiggle.plots.backend import (
     FigureSize,
@@ -42,9 +45,6 @@ from wiggle.plots.style import (
     mark_trial_ends,
     shade_warm_up,
 )
-from wiggle.profile import Profile, read_profile
-from wiggle.provenance import file_sha256
-from wiggle.session import SessionReader
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure

@@ -4,11 +4,11 @@ One panel per metric (default: size accuracy, eq. 11, and orientation error, eqs
 in each, one box per level of each factor (default: 1 vs 2 DoF, then horizontal vs vertical
 plane), with every trial as a dot, and above each two-level factor a bracket with the
 significance of its test from the report (Wilcoxon signed-rank where trials pair up, else
-Mann-Whitney U; :mod:`wiggle.statistics`): ``*`` p <= 0.05, ``**`` p <= 0.01, ``***``
+Mann-Whitney U; :mod:`wiggle.study.statistics`): ``*`` p <= 0.05, ``**`` p <= 0.01, ``***``
 p <= 0.001, ``n.s.`` otherwise, as in Fig. 4.
 
 Input: a scores JSON written by ``wiggle score --format json`` (its ``trials`` and
-``tests``), or profiles and sessions scored on the fly with :func:`wiggle.scoring.score_files`.
+``tests``), or profiles and sessions scored on the fly with :func:`wiggle.study.scoring.score_files`.
 Boxes: median line, box from Q1 to Q3 (``numpy.percentile``, linear, the same quartiles as
 the report), whiskers to the furthest trial within 1.5 IQR.
 """
@@ -26,7 +26,10 @@ import h5py
 import numpy as np
 
 from wiggle.errors import InputError
-from wiggle.h5format import sniff_format
+from wiggle.files.h5format import sniff_format
+from wiggle.files.profile import FORMAT as PROFILE_FORMAT
+from wiggle.files.session import FORMAT as SESSION_FORMAT
+from wiggle.files.session import SessionReader, trials_from_events
 from wiggle.plots.backend import (
     FigureSize,
     PlotResult,
@@ -36,12 +39,9 @@ from wiggle.plots.backend import (
     save_figure,
 )
 from wiggle.plots.style import FONT_SIZE
-from wiggle.profile import FORMAT as PROFILE_FORMAT
-from wiggle.references import ReferenceSet
-from wiggle.scoring import METRIC_NAMES, METRICS, ScoreReport, report_json, score_files
-from wiggle.session import FORMAT as SESSION_FORMAT
-from wiggle.session import SessionReader, trials_from_events
-from wiggle.statistics import level_sort_key
+from wiggle.study.references import ReferenceSet
+from wiggle.study.scoring import METRIC_NAMES, METRICS, ScoreReport, report_json, score_files
+from wiggle.study.statistics import level_sort_key
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -74,7 +74,7 @@ def significance(p: float | None) -> str | None:
 
 @dataclass(frozen=True)
 class ScoreData:
-    """Scored trials and tests, in the JSON form of :func:`wiggle.scoring.report_json`.
+    """Scored trials and tests, in the JSON form of :func:`wiggle.study.scoring.report_json`.
 
     Attributes
     ----------
@@ -106,7 +106,7 @@ class ScoreData:
 
 
 def report_data(report: ScoreReport, source: str = "") -> ScoreData:
-    """A :class:`~wiggle.scoring.ScoreReport` as :class:`ScoreData` (through its JSON form,
+    """A :class:`~wiggle.study.scoring.ScoreReport` as :class:`ScoreData` (through its JSON form,
     so that a report and its saved JSON plot the same)."""
     data = json.loads(report_json(report))
     return ScoreData(
@@ -298,7 +298,7 @@ def scores_figure(
     Parameters
     ----------
     data : the scores.
-    metrics : metric names (:data:`wiggle.scoring.METRIC_NAMES`), one panel each.
+    metrics : metric names (:data:`wiggle.study.scoring.METRIC_NAMES`), one panel each.
     factors : condition fields, one group of boxes each (default: those of
         :data:`DEFAULT_FACTORS` that the trials have).
     size : figure size.
@@ -456,7 +456,7 @@ def scores_figure(
 
 
 def _levels(data: ScoreData, factor: str) -> list[Any]:
-    """The distinct values of a factor among the trials, sorted as wiggle.statistics sorts
+    """The distinct values of a factor among the trials, sorted as wiggle.study.statistics sorts
     them (numbers numerically, then strings)."""
     found: dict[tuple[bool, Any], Any] = {}
     for r in data.trials:
@@ -468,7 +468,7 @@ def _levels(data: ScoreData, factor: str) -> list[Any]:
 
 
 def _same(value: Any, level: Any) -> bool:
-    # ``True == 1`` in Python: a boolean level is not a number's (as wiggle.statistics).
+    # ``True == 1`` in Python: a boolean level is not a number's (as wiggle.study.statistics).
     return value == level and isinstance(value, bool) == isinstance(level, bool)
 
 

@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from wiggle.errors import InputError
-from wiggle.output import check_output, temporary_beside
+from wiggle.files.output import check_output, temporary_beside
 from wiggle.viewer import ViewerUnavailable, require_rerun, scene
 
 #: 3D entities are sent at most this often per second of loop time, Hz.

@@ -27,14 +27,14 @@ from scipy.spatial.transform import Rotation
 
 from wiggle.compute import compute_profile
 from wiggle.errors import InputError
-from wiggle.h5format import sniff_format
-from wiggle.output import check_output, temporary_beside
+from wiggle.files.h5format import sniff_format
+from wiggle.files.output import check_output, temporary_beside
+from wiggle.files.profile import FORMAT as PROFILE_FORMAT
+from wiggle.files.profile import read_profile
+from wiggle.files.session import FORMAT as SESSION_FORMAT
+from wiggle.files.session import read_session
 from wiggle.params import Params
-from wiggle.profile import FORMAT as PROFILE_FORMAT
-from wiggle.profile import read_profile
-from wiggle.scoring import score_profile, stored_references
-from wiggle.session import FORMAT as SESSION_FORMAT
-from wiggle.session import read_session
+from wiggle.study.scoring import score_profile, stored_references
 from wiggle.viewer import require_rerun, scene
 
 RATE_3D_HZ = 30.0

@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from wiggle.rotations import quaternion_from_matrix
+from wiggle.method.rotations import quaternion_from_matrix
 
 TIMELINE = "t"
 TRAJECTORY = "world/trajectory"

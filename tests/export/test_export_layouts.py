@@ -1,0 +1,452 @@
+"""Bags in real controllers' layouts, read back with ``rosbags`` and the controllers' own
+message definitions, field by field against the profile.
+
+The ICube types are registered here from the ``.msg`` text of
+ICube-Robotics/cartesian_controllers_ros2 (7d0f2cd), written out again in this file, not
+taken from wiggle: a bag that does not deserialise with the controller's definitions fails.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+
+import numpy as np
+import pytest
+from conftest import write_csv
+from scipy.linalg import sqrtm
+from scipy.spatial.transform import Rotation
+from test_export_support import invoke, run_cli
+
+from wiggle.compute import compute_profile
+from wiggle.files.csv_import import load_trajectory
+from wiggle.files.profile import read_profile
+from wiggle.params import Params
+
+#: Franka's flange points down: 180 degrees about x.
+FLANGE_DOWN = np.array([1.0, 0.0, 0.0, 0.0])
+
+ICUBE_MSG = {
+    "cartesian_control_msgs/msg/CompliantFrameTrajectory": (
+        "std_msgs/Header header\n"
+        "cartesian_control_msgs/CartesianTrajectoryPoint[] cartesian_trajectory_points\n"
+        "cartesian_control_msgs/CartesianCompliance[] compliance_at_points\n"
+    ),
+    "cartesian_control_msgs/msg/CartesianTrajectoryPoint": (
+        "std_msgs/Header  header\n"
+        "geometry_msgs/Pose pose\n"
+        "geometry_msgs/Twist velocity\n"
+        "geometry_msgs/Accel acceleration # optional\n"
+        "geometry_msgs/Wrench wrench\n"
+        "builtin_interfaces/Duration time_from_start\n"
+    ),
+    "cartesian_control_msgs/msg/CartesianCompliance": (
+        "std_msgs/Header  header\n"
+        "std_msgs/Float64MultiArray inertia\n"
+        "std_msgs/Float64MultiArray damping\n"
+        "std_msgs/Float64MultiArray stiffness\n"
+    ),
+}
+
+
+def read_bag(path, ros=2):
+    """{topic: [(bag time ns, message)]} and {topic: type}, with ROS's definitions."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    if ros == 2:
+        from rosbags.rosbag2 import Reader
+
+        store = get_typestore(Stores.ROS2_HUMBLE)
+        types = {}
+        for name, text in ICUBE_MSG.items():
+            types.update(get_types_from_msg(text, name))
+        store.register(types)
+        deserialize = store.deserialize_cdr
+    else:
+        from rosbags.rosbag1 import Reader
+
+        store = get_typestore(Stores.ROS1_NOETIC)
+        deserialize = store.deserialize_ros1
+    got: dict[str, list] = {}
+    with Reader(path) as reader:
+        msgtypes = {c.topic: c.msgtype for c in reader.connections}
+        for conn, stamp, raw in reader.messages():
+            got.setdefault(conn.topic, []).append((stamp, deserialize(raw, conn.msgtype)))
+    return got, msgtypes
+
+
+def stamp_ns(header) -> int:
+    return header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
+
+
+def quat(o) -> np.ndarray:
+    return np.array([o.x, o.y, o.z, o.w])
+
+
+@pytest.fixture(scope="module")
+def posed(tmp_path_factory):
+    """A profile whose trajectory carries orientations near flange down, with a rotated,
+    non-diagonal stiffness (the wiggle is along a tilted direction)."""
+    d = tmp_path_factory.mktemp("posed")
+    n, rate = 400, 100.0
+    t = np.arange(n) / rate
+    rng = np.random.default_rng(4)
+    direction = np.array([1.0, 1.0, 0.3]) / np.linalg.norm([1.0, 1.0, 0.3])
+    amp = np.where(t > 1.0, 0.25, 0.005)
+    wiggle = amp[:, None] * np.sin(2 * np.pi * 1.5 * t)[:, None] * direction
+    wiggle += rng.normal(scale=0.002, size=(n, 3))
+    ee = np.column_stack([0.5 + 0.02 * t, 0.1 * np.ones(n), 0.4 * np.ones(n)])
+    write_csv(
+        d / "s.csv",
+        "t,marker_x,marker_y,marker_z,ee_x,ee_y,ee_z",
+        np.column_stack([t, ee + wiggle, ee]),
+    )
+    tk = np.linspace(0, t[-1], 5)
+    turns = Rotation.from_rotvec(
+        np.column_stack([np.zeros(5), np.zeros(5), np.linspace(0, 0.6, 5)])
+    )
+    q = (turns * Rotation.from_quat(FLANGE_DOWN)).as_quat()
+    pos = np.column_stack([0.5 + 0.02 * tk, 0.1 * np.ones(5), 0.4 * np.ones(5)])
+    write_csv(d / "traj.csv", "t,x,y,z,qx,qy,qz,qw", np.column_stack([tk, pos, q]))
+    prof = d / "p.h5"
+    compute_profile(d / "s.csv", prof, Params(), load_trajectory(d / "traj.csv"))
+    return prof
+
+
+def test_mayr_ros2(posed, tmp_path):
+    bag = tmp_path / "mayr"
+    res = invoke(
+        posed,
+        "-o",
+        bag,
+        "--layout",
+        "mayr",
+        "--target",
+        "mayr",
+        "--frame-id",
+        "world",
+        "--rotational-stiffness",
+        "20",
+        "--damping-ratio",
+        "0.8",
+        "--clamp",
+        "--namespace",
+        "/my_controller",
+    )
+    assert res.exit_code == 0, res.output
+    prof = read_profile(posed)
+    got, types = read_bag(bag)
+    assert types == {
+        "/my_controller/reference_pose": "geometry_msgs/msg/PoseStamped",
+        "/my_controller/set_cartesian_stiffness": "geometry_msgs/msg/WrenchStamped",
+        "/my_controller/set_damping_factors": "geometry_msgs/msg/Wrench",
+    }
+    n = len(prof.t)
+    poses = got["/my_controller/reference_pose"]
+    assert len(poses) == n
+    for (stamp, m), p, q in zip(poses, prof.position, prof.orientation, strict=True):
+        assert stamp_ns(m.header) == stamp and m.header.frame_id == "world"
+        assert [m.pose.position.x, m.pose.position.y, m.pose.position.z] == p.tolist()
+        assert quat(m.pose.orientation).tolist() == q.tolist()  # flange down survives
+    k = np.array(
+        [
+            [w.wrench.force.x, w.wrench.force.y, w.wrench.force.z]
+            for _, w in got["/my_controller/set_cartesian_stiffness"]
+        ]
+    )
+    # the diagonal of the profile's K (clamped to mayr's [0, 1500]: the profile stays in [100, 1000])
+    np.testing.assert_allclose(k, np.diagonal(prof.stiffness, axis1=1, axis2=2), rtol=1e-12)
+    torque = np.array(
+        [
+            [w.wrench.torque.x, w.wrench.torque.y, w.wrench.torque.z]
+            for _, w in got["/my_controller/set_cartesian_stiffness"]
+        ]
+    )
+    assert np.all(torque == 20.0)
+    factors = np.array(
+        [
+            [f.force.x, f.force.y, f.force.z, f.torque.x]
+            for _, f in got["/my_controller/set_damping_factors"]
+        ]
+    )
+    # scalar mass 1 kg: D_ii = 2 zeta sqrt(K_ii) for the diagonal K, so the factor is zeta
+    np.testing.assert_allclose(factors, 0.8, rtol=1e-12)
+    meta = json.loads((bag / "wiggle.meta.json").read_text())
+    share = np.linalg.norm(
+        prof.stiffness
+        - np.einsum("ni,ij->nij", np.diagonal(prof.stiffness, axis1=1, axis2=2), np.eye(3)),
+        axis=(1, 2),
+    ) / np.linalg.norm(prof.stiffness, axis=(1, 2))
+    assert meta["bag"]["lost_offdiagonal_share_max"] == pytest.approx(share.max(), rel=1e-9)
+    assert share.max() > 0.1  # the tilted wiggle: the per-axis controller loses a real share
+    assert "filtering/stiffness" in meta["bag"]["controller_settings"]
+
+
+def test_mayr_ros1_bag_file(posed, tmp_path):
+    bag = tmp_path / "mayr.bag"
+    res = invoke(posed, "-o", bag, "--layout", "mayr", "--ros", "1", "--frame-id", "world")
+    assert res.exit_code == 0, res.output
+    got, types = read_bag(bag, ros=1)
+    assert (
+        types["/cartesian_impedance_controller/reference_pose"] == "geometry_msgs/msg/PoseStamped"
+    )
+    poses = got["/cartesian_impedance_controller/reference_pose"]
+    assert [m.header.seq for _, m in poses] == list(range(len(poses)))
+    prof = read_profile(posed)
+    np.testing.assert_array_equal(
+        np.array([quat(m.pose.orientation) for _, m in poses]), prof.orientation
+    )
+    assert (tmp_path / "mayr.bag.meta.json").is_file()
+    assert json.loads((tmp_path / "mayr.bag.meta.json").read_text())["bag"]["ros"] == 1
+
+
+def test_icube_full_matrices(posed, tmp_path):
+    bag = tmp_path / "icube"
+    res = invoke(
+        posed,
+        "-o",
+        bag,
+        "--layout",
+        "icube",
+        "--target",
+        "icube",
+        "--mass",
+        "2",
+        "--rotational-stiffness",
+        "30",
+        "--frame-id",
+        "base_link",
+    )
+    assert res.exit_code == 0, res.output
+    prof = read_profile(posed)
+    got, types = read_bag(bag)
+    topic = "/cartesian_vic_controller/reference_compliant_frame_trajectory"
+    assert types == {topic: "cartesian_control_msgs/msg/CompliantFrameTrajectory"}
+    msgs = got[topic]
+    assert len(msgs) == len(prof.t)
+    for i, (stamp, m) in enumerate(msgs):
+        assert stamp_ns(m.header) == stamp and m.header.frame_id == "base_link"
+        (point,) = m.cartesian_trajectory_points
+        (comp,) = m.compliance_at_points
+        assert [
+            point.pose.position.x,
+            point.pose.position.y,
+            point.pose.position.z,
+        ] == prof.position[i].tolist()
+        assert quat(point.pose.orientation).tolist() == prof.orientation[i].tolist()
+        assert point.velocity.linear.x == 0.0 and point.wrench.force.z == 0.0
+        k6 = comp.stiffness.data.reshape(6, 6)
+        d6 = comp.damping.data.reshape(6, 6)
+        m6 = comp.inertia.data.reshape(6, 6)
+        np.testing.assert_allclose(k6[:3, :3], prof.stiffness[i], rtol=1e-13)  # full K, base frame
+        np.testing.assert_array_equal(k6[3:, 3:], 30.0 * np.eye(3))
+        assert not k6[:3, 3:].any() and not k6[3:, :3].any()
+        # D = 2 zeta sqrt(m) K^(1/2), zeta 1, m 2 kg (scipy's matrix square root)
+        np.testing.assert_allclose(
+            d6[:3, :3], 2 * np.sqrt(2.0) * sqrtm(prof.stiffness[i]).real, rtol=1e-9
+        )
+        np.testing.assert_array_equal(m6, np.diag([2.0, 2.0, 2.0, 1.0, 1.0, 1.0]))
+
+
+def test_icube_in_the_end_effector_frame(posed, tmp_path):
+    bag = tmp_path / "icube_ee"
+    res = invoke(posed, "-o", bag, "--layout", "icube", "--stiffness-frame", "ee")
+    assert res.exit_code == 0, res.output
+    prof = read_profile(posed)
+    got, _ = read_bag(bag)
+    (msgs,) = got.values()
+    r = Rotation.from_quat(prof.orientation).as_matrix()
+    for i in (0, 150, len(msgs) - 1):
+        k6 = msgs[i][1].compliance_at_points[0].stiffness.data.reshape(6, 6)
+        # the controller rotates vic.frame.id's matrices into the base: R K_ee R^T = K
+        np.testing.assert_allclose(
+            r[i] @ k6[:3, :3] @ r[i].T, prof.stiffness[i], rtol=1e-12, atol=1e-9
+        )
+
+
+def test_franka_equilibrium_pose_and_what_cannot_be_streamed(posed, tmp_path):
+    bag = tmp_path / "franka"
+    res = invoke(
+        posed, "-o", bag, "--layout", "franka", "--target", "franka", "--clamp", "--rate", "1000"
+    )
+    assert res.exit_code == 0, res.output
+    got, types = read_bag(bag)
+    topic = "/cartesian_impedance_example_controller/equilibrium_pose"
+    assert types == {topic: "geometry_msgs/msg/PoseStamped"}
+    q = np.array([quat(m.pose.orientation) for _, m in got[topic]])
+    # flange down at the start, turning 0.6 rad about z: never the identity
+    np.testing.assert_allclose(np.abs(q[0]), FLANGE_DOWN, atol=1e-12)
+    assert np.abs(q[:, 3]).max() < 1e-9  # every pose keeps the tool pointing down
+    meta = json.loads((bag / "wiggle.meta.json").read_text())
+    stated = meta["bag"]["stiffness_not_streamed"]
+    assert "cannot reach" in stated["statement"]
+    assert meta["executed"]["command_filter"]["step_per_tick"] == 0.005
+    assert meta["executed"]["margin_commanded"] is not None
+    assert meta["executed"]["margin_executed"] == meta["checks"]["margin"]
+
+
+def test_start_time_stamps(posed, tmp_path):
+    prof = read_profile(posed)
+    iso = "2026-12-01T10:00:00+01:00"
+    res = invoke(posed, "-o", tmp_path / "b", "--start-time", iso, "--orientation", "0,0,0,1")
+    assert res.exit_code == 0, res.output
+    got, _ = read_bag(tmp_path / "b")
+    stamps = np.array([s for s, _ in got["/wiggle/equilibrium_pose"]])
+    start = int(dt.datetime.fromisoformat(iso).timestamp()) * 10**9
+    np.testing.assert_array_equal(
+        stamps, start + np.rint((prof.t - prof.t[0]) * 1e9).astype(np.int64)
+    )
+
+    before = dt.datetime.now(dt.UTC).timestamp()
+    assert invoke(posed, "-o", tmp_path / "now").exit_code == 0  # the profile's own orientation
+    after = dt.datetime.now(dt.UTC).timestamp()
+    got, _ = read_bag(tmp_path / "now")
+    first = got["/wiggle/equilibrium_pose"][0][0] / 1e9
+    assert before - 1 <= first <= after + 1  # default "now": never 1970
+    meta = json.loads((tmp_path / "now" / "wiggle.meta.json").read_text())
+    assert dt.datetime.fromisoformat(meta["bag"]["start_time"]).timestamp() == pytest.approx(
+        first, abs=1e-6
+    )
+
+
+def test_a_pose_without_orientation_is_refused(tmp_path):
+    from test_export_support import smooth_profile
+
+    src = smooth_profile(tmp_path / "s.h5", n=40)
+    for args in (("-o", tmp_path / "b"), ("-o", tmp_path / "b.bag", "--layout", "mayr")):
+        proc = run_cli(src, *args)
+        assert proc.returncode == 1, proc.stderr
+        lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+        assert (
+            len(lines) == 1 and "identity orientation" in lines[0] and "--orientation" in lines[0]
+        )
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.h5"]
+    # a table without a pose is fine, and has no orientation columns
+    assert invoke(src, "-o", tmp_path / "k.csv", "--format", "matrix").exit_code == 0
+    assert "ee_qx" not in (tmp_path / "k.csv").read_text().splitlines()[0]
+
+
+def test_tables_carry_the_orientation(posed, tmp_path):
+    prof = read_profile(posed)
+    assert invoke(posed, "-o", tmp_path / "k.csv", "--format", "matrix").exit_code == 0
+    lines = (tmp_path / "k.csv").read_text().splitlines()
+    assert lines[0].startswith("t,x,y,z,ee_qx,ee_qy,ee_qz,ee_qw,k_xx")
+    rows = np.array([ln.split(",") for ln in lines[1:]], dtype=float)
+    np.testing.assert_array_equal(rows[:, 4:8], prof.orientation)
+    assert invoke(posed, "-o", tmp_path / "k.npz").exit_code == 0
+    with np.load(tmp_path / "k.npz") as z:
+        np.testing.assert_array_equal(z["orientation"], prof.orientation)
+
+
+def test_layout_option_errors(posed, tmp_path):
+    def usage(*args):
+        proc = run_cli(posed, *args)
+        assert proc.returncode == 2, proc.stderr
+        return proc.stderr
+
+    assert "ROS 2 only" in usage("-o", tmp_path / "i.bag", "--layout", "icube")
+    assert "bag layout" in usage("-o", tmp_path / "k.csv", "--format", "matrix", "--layout", "mayr")
+    assert "--start-time" in usage("-o", tmp_path / "b", "--start-time", "yesterday")
+    assert "--orientation" in usage("-o", tmp_path / "b", "--orientation", "1,0,0")
+    assert "unit quaternion" in usage("-o", tmp_path / "b", "--orientation", "1,1,0,0")
+    assert "root frame" in usage(
+        "-o", tmp_path / "m", "--layout", "mayr", "--stiffness-frame", "ee"
+    )
+    assert not any(tmp_path.iterdir())
+
+
+def simulate_ticks(t, command, step, tick_hz):
+    """The controller's filter run tick by tick (``x += a (c - x)``), sampled at ``t``."""
+    out = np.empty_like(command)
+    x = command[0].copy()
+    ticks_per_sample = np.rint(np.diff(t) * tick_hz).astype(int)
+    out[0] = x
+    for i, m in enumerate(ticks_per_sample):
+        for _ in range(m):
+            x = x + step * (command[i] - x)
+        out[i + 1] = x
+    return out
+
+
+def test_the_check_runs_on_what_the_controller_executes(tmp_path):
+    from test_export_support import step_profile
+
+    from wiggle.export.damping import damping_scalar_mass
+    from wiggle.export.stability import kronander_billard
+
+    src = step_profile(tmp_path / "step.h5", n=200, t_step=1.0)
+    # The step 200 -> 1000 N/m fails as commanded ...
+    proc = run_cli(
+        src, "-o", tmp_path / "k.csv", "--format", "diagonal", "--filter-time-constant", "0"
+    )
+    assert proc.returncode == 1 and "stability" in proc.stderr
+    # ... and the mayr controller's filter, here at a 0.2 s time constant, smooths it.
+    res = invoke(
+        src,
+        "-o",
+        tmp_path / "m.csv",
+        "--format",
+        "diagonal",
+        "--target",
+        "mayr",
+        "--filter-time-constant",
+        "0.2",
+    )
+    assert res.exit_code == 0, res.output
+    meta = json.loads((tmp_path / "m.csv.meta.json").read_text())
+    ex = meta["executed"]
+    assert ex["commanded_stable"] is False and ex["margin_commanded"] > 0
+    # Independently: the filter tick by tick at 500 Hz, then the condition on its output.
+    prof = read_profile(src)
+    step = -np.expm1(-1.0 / (0.2 * 500.0))
+    k_run = simulate_ticks(prof.t, prof.stiffness, step, 500.0)
+    d_run = simulate_ticks(prof.t, damping_scalar_mass(prof.stiffness, 1.0, 1.0), step, 500.0)
+    ref = kronander_billard(prof.t, k_run, d_run)
+    assert ref.stable and meta["checks"]["margin"] == pytest.approx(ref.margin, rel=1e-6)
+    # D filtered apart from K: the executed damping ratio dips below 1 after the rise.
+    zeta = np.array(
+        [
+            (np.linalg.eigh(k)[1].T @ d @ np.linalg.eigh(k)[1]).diagonal().min()
+            / (2 * np.sqrt(np.linalg.eigvalsh(k).max()))
+            for k, d in zip(k_run, d_run, strict=True)
+        ]
+    )
+    assert ex["damping_ratio_executed_min"] == pytest.approx(zeta.min(), rel=1e-6)
+    assert zeta.min() < 0.95 and ex["damping_ratio_low"]["count"] >= 1
+    assert "executed damping ratio falls" in res.output
+
+
+def test_fzi_diagonal_in_the_compliance_ref_link(posed, tmp_path):
+    prof = read_profile(posed)
+    res = invoke(
+        posed,
+        "-o",
+        tmp_path / "f.csv",
+        "--format",
+        "diagonal",
+        "--target",
+        "fzi",
+        "--stiffness-frame",
+        "ee",
+        "--clamp",
+    )
+    assert res.exit_code == 0, res.output
+    lines = (tmp_path / "f.csv").read_text().splitlines()
+    assert lines[0] == "t,x,y,z,ee_qx,ee_qy,ee_qz,ee_qw,kx,ky,kz,dx,dy,dz"
+    rows = np.array([ln.split(",") for ln in lines[1:]], dtype=float)
+    r = Rotation.from_quat(prof.orientation).as_matrix()
+    expected = np.einsum("nji,njk,nki->ni", r, prof.stiffness, r)  # diag(R^T K R)
+    np.testing.assert_allclose(rows[:, 8:11], np.clip(expected, 100.0, 5000.0), rtol=1e-9)
+    # in the base frame instead, the same profile gives other values
+    assert (
+        invoke(
+            posed, "-o", tmp_path / "b.csv", "--format", "diagonal", "--target", "fzi", "--clamp"
+        ).exit_code
+        == 0
+    )
+    base = np.array(
+        [ln.split(",") for ln in (tmp_path / "b.csv").read_text().splitlines()[1:]], dtype=float
+    )
+    assert np.abs(base[:, 8:11] - rows[:, 8:11]).max() > 10.0
+    meta = json.loads((tmp_path / "f.csv.meta.json").read_text())
+    assert "compliance_ref_link" in meta["target"]["stiffness_frame"]

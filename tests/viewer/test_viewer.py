@@ -1,0 +1,262 @@
+"""The Rerun views, without a display: recordings (.rrd) read back with Rerun's own reader
+(``rerun.chunk.RrdReader``) and compared with the session and profile values.
+
+Ellipsoids are compared as matrices ``R diag(a²) Rᵀ`` (the eigenvector signs a frame may
+take do not change the ellipsoid); Rerun stores float32, so tolerances are float32's.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import assert_one_line_error, write_csv
+from scipy.spatial.transform import Rotation
+
+from wiggle.compute import compute_profile
+from wiggle.files.profile import read_profile
+from wiggle.files.session import read_session, trials_from_events
+from wiggle.study.references import load_reference_set
+
+rerun = pytest.importorskip("rerun")
+
+WIGGLE = str(Path(sys.executable).parent / "wiggle")
+GREEN, RED = np.array([0, 200, 0]), np.array([220, 0, 0])
+
+
+def read_rrd(path: Path) -> dict[str, list[tuple[float | None, dict]]]:
+    """{entity: [(t s or None for static, {column: value})]} from a recording."""
+    from rerun.chunk import RrdReader
+
+    rows: dict[str, list] = defaultdict(list)
+    for chunk in RrdReader(str(path)).stream():
+        rb = chunk.to_record_batch()
+        import pyarrow as pa
+
+        cols = {n: rb.column(n).to_pylist() for n in rb.schema.names if n not in ("t", "log_time")}
+        t = rb.column("t").cast(pa.int64()).to_pylist() if "t" in rb.schema.names else None
+        for k in range(rb.num_rows):
+            when = None if t is None else t[k] * 1e-9
+            rows[chunk.entity_path].append((when, {n: v[k] for n, v in cols.items()}))
+    for v in rows.values():
+        v.sort(key=lambda r: -1.0 if r[0] is None else r[0])
+    return rows
+
+
+def ellipsoid(axes, quaternion) -> np.ndarray:
+    r = Rotation.from_quat(np.asarray(quaternion, dtype=float)).as_matrix()
+    return r @ np.diag(np.asarray(axes, dtype=float) ** 2) @ r.T
+
+
+def rgb(packed: int) -> np.ndarray:
+    return np.array([(packed >> 24) & 255, (packed >> 16) & 255, (packed >> 8) & 255])
+
+
+def expected_color(distance: float, reach: float) -> np.ndarray:
+    u = min(distance / reach, 1.0)
+    return np.rint((1 - u) * GREEN + u * RED)
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    """A fast simulated study recorded with the viewer writing an .rrd."""
+    d = tmp_path_factory.mktemp("viewer")
+    t = np.array([0.0, 30.0])
+    write_csv(d / "traj.csv", "t,x,y,z", np.column_stack([t, [0.4, 0.6], [0.0, 0.1], [0.3, 0.3]]))
+    res = subprocess.run(
+        [
+            WIGGLE,
+            "record",
+            "-o",
+            d / "s.h5",
+            "--fast",
+            "--references",
+            "icar2021",
+            "--params",
+            "study-icar2021",
+            "--seed",
+            "3",
+            "--duration",
+            "25",
+            "--trajectory",
+            d / "traj.csv",
+            "--viewer",
+            d / "live.rrd",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert res.returncode == 0, res.stderr
+    compute_profile(d / "s.h5", d / "p.h5")
+    return d
+
+
+def test_live_recording_entities(recorded):
+    rows = read_rrd(recorded / "live.rrd")
+    for entity in (
+        "/world/commanded",
+        "/world/reference",
+        "/world/marker",
+        "/world/ee",
+        "/world/perturbation",
+        "/world/force",
+        "/world/trajectory",
+        "/world/trajectory/ahead",
+        "/plots/principal/k1",
+        "/plots/diagonal/kzz",
+        "/plots/force",
+        "/plots/accuracy/size",
+        "/events",
+        "/status",
+    ):
+        assert entity in rows, (entity, sorted(rows))
+    assert not [p for p in recorded.iterdir() if p.name.endswith(".part")]
+
+
+def test_live_ellipsoids_equal_the_computed_profile(recorded):
+    prof = read_profile(recorded / "p.h5")
+    rows = read_rrd(recorded / "live.rrd")["/world/commanded"]
+    assert 25 * 20 <= len(rows) <= 25 * 35  # 3D at most ~30 Hz of loop time, not 100
+    for when, row in rows[:: len(rows) // 12]:
+        i = int(np.argmin(np.abs(prof.t - when)))
+        assert abs(prof.t[i] - when) < 1e-8
+        (axes,), (q,), (center,) = (
+            row["Ellipsoids3D:half_sizes"],
+            row["Ellipsoids3D:quaternions"],
+            row["Ellipsoids3D:centers"],
+        )
+        np.testing.assert_allclose(axes, prof.axes[i], rtol=1e-6)
+        np.testing.assert_allclose(
+            ellipsoid(axes, q), ellipsoid(prof.axes[i], prof.rotation[i]), atol=1e-6
+        )
+        np.testing.assert_allclose(center, prof.position[i], atol=1e-6)
+    k1 = read_rrd(recorded / "live.rrd")["/plots/principal/k1"]
+    assert len(k1) == len(prof.t)  # the time series at the loop rate
+
+
+def test_marker_colour_near_and_far(recorded):
+    rows = read_rrd(recorded / "live.rrd")
+    ee = {w: r["Points3D:positions"][0] for w, r in rows["/world/ee"]}
+    reach = np.sqrt(2) * 0.5  # study-icar2021: sigma_max 0.5 m
+    dist = []
+    for when, row in rows["/world/marker"]:
+        d = float(np.linalg.norm(np.subtract(row["Points3D:positions"][0], ee[when])))
+        dist.append((d, rgb(row["Points3D:colors"][0])))
+    dist.sort(key=lambda x: x[0])
+    for d, colour in (dist[0], dist[-1]):
+        np.testing.assert_allclose(colour, expected_color(d, reach), atol=1)
+    assert dist[0][1][1] > dist[-1][1][1] and dist[0][1][0] < dist[-1][1][0]  # greener near
+
+
+def test_marker_colour_rule():
+    from wiggle.viewer.scene import marker_color
+
+    assert marker_color(0.0, 0.5) == (0, 200, 0)
+    assert marker_color(0.5, 0.5) == (220, 0, 0) == marker_color(2.0, 0.5)
+    assert marker_color(0.25, 0.5) == (110, 100, 0)
+
+
+def test_live_reference_of_each_trial(recorded):
+    s = read_session(recorded / "s.h5")
+    refs = {r.id: r for r in load_reference_set("icar2021").references}
+    trials = trials_from_events(s.events)
+    assert len(trials) >= 2
+    rows = read_rrd(recorded / "live.rrd")["/world/reference"]
+    for tr in trials:
+        inside = [r for w, r in rows if tr.t_start + 0.05 < w < tr.t_end - 0.05]
+        assert inside, tr
+        ref = refs[tr.reference]
+        for row in inside[:3]:
+            (axes,), (q,) = row["Ellipsoids3D:half_sizes"], row["Ellipsoids3D:quaternions"]
+            np.testing.assert_allclose(
+                ellipsoid(axes, q),
+                ellipsoid(ref.axes, Rotation.from_matrix(ref.frame).as_quat()),
+                atol=1e-6,
+            )
+
+
+def test_view_a_profile(recorded, tmp_path):
+    out = tmp_path / "p.rrd"
+    res = subprocess.run(
+        [WIGGLE, "view", recorded / "p.h5", "-o", out, "--every", "2"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert res.returncode == 0, res.stderr
+    prof = read_profile(recorded / "p.h5")
+    rows = read_rrd(out)
+    commanded = rows["/world/commanded"]
+    for when, row in commanded[:: max(1, len(commanded) // 10)]:
+        i = int(np.argmin(np.abs(prof.t - when)))
+        (axes,), (q,) = row["Ellipsoids3D:half_sizes"], row["Ellipsoids3D:quaternions"]
+        np.testing.assert_allclose(axes, prof.axes[i], rtol=1e-6)
+        np.testing.assert_allclose(q, prof.rotation[i], atol=1e-6)  # the stored quaternion itself
+    (trail,) = [r for _, r in rows["/world/trail"]]
+    n_trail = len(np.unique(np.searchsorted(prof.t, np.arange(prof.t[0], prof.t[-1] + 1e-9, 2.0))))
+    assert len(trail["Ellipsoids3D:half_sizes"]) == n_trail
+    # each trial: the ellipsoid at the press over its reference, with its scores
+    refs = {r.id: r for r in load_reference_set("icar2021").references}
+    press = rows["/world/press/reference"]
+    assert len(press) == len(prof.trials)
+    for (when, row), tr in zip(press, prof.trials, strict=True):
+        assert when == pytest.approx(tr.t_end)
+        np.testing.assert_allclose(
+            row["Ellipsoids3D:half_sizes"][0], refs[tr.reference].axes, rtol=1e-6
+        )
+    commanded_at_press = rows["/world/press/commanded"]
+    for (_, row), tr in zip(commanded_at_press, prof.trials, strict=True):
+        i = int(np.searchsorted(prof.t, tr.t_end, side="right") - 1)
+        np.testing.assert_allclose(row["Ellipsoids3D:half_sizes"][0], prof.axes[i], rtol=1e-6)
+    texts = [" ".join(r["TextLog:text"]) for _, r in rows["/events"]]
+    assert sum("size accuracy" in x for x in texts) == len(prof.trials)
+
+
+def test_view_a_session_and_several_files(recorded, tmp_path):
+    out = tmp_path / "s.rrd"
+    res = subprocess.run(
+        [WIGGLE, "view", recorded / "s.h5", recorded / "p.h5", "-o", out],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert res.returncode == 0, res.stderr
+    rows = read_rrd(out)
+    assert (
+        "/world/s/marker" in rows and "/world/p/commanded" in rows and "/world/p/marker" not in rows
+    )
+    again = subprocess.run(
+        [WIGGLE, "view", recorded / "s.h5", "-o", out], capture_output=True, text=True
+    )
+    assert_one_line_error(again, str(out), "already exists")
+
+
+def test_without_rerun_one_error_line(recorded, tmp_path):
+    blocker = tmp_path / "block"
+    (blocker / "rerun").mkdir(parents=True)
+    (blocker / "rerun" / "__init__.py").write_text("raise ImportError('blocked for the test')\n")
+    env = dict(os.environ, PYTHONPATH=str(blocker))
+    for args in (
+        ["view", recorded / "p.h5", "-o", tmp_path / "x.rrd"],
+        [
+            "record",
+            "-o",
+            tmp_path / "s.h5",
+            "--fast",
+            "--duration",
+            "1",
+            "--viewer",
+            tmp_path / "x.rrd",
+        ],
+    ):
+        res = subprocess.run(
+            [WIGGLE, *map(str, args)], capture_output=True, text=True, env=env, timeout=120
+        )
+        assert_one_line_error(res, 'pip install "wiggle[viewer]"')
+    assert not (tmp_path / "x.rrd").exists() and not (tmp_path / "s.h5").exists()
