@@ -19,8 +19,7 @@ import numpy as np
 
 from wiggle.errors import InputError
 from wiggle.files import provenance
-from wiggle.files.csv_import import Trajectory, load_csv_session
-from wiggle.files.h5format import input_file, sniff_format
+from wiggle.files.csv_import import Trajectory
 from wiggle.files.output import atomic_output, check_output
 from wiggle.files.profile import (
     BackgroundAppender,
@@ -30,8 +29,8 @@ from wiggle.files.profile import (
     read_profile,
 )
 from wiggle.files.provenance import FileHash, operation
-from wiggle.files.session import FORMAT as SESSION_FORMAT
-from wiggle.files.session import Samples, Session, SessionReader, trials_from_events
+from wiggle.files.session import Samples, Session, SessionReader, Trial, trials_from_events
+from wiggle.files.session_input import open_session_input
 from wiggle.method.haptics import haptic_stiffness
 from wiggle.method.kernel import (
     PIECE_ROWS,
@@ -86,38 +85,6 @@ class ComputeSummary:
     warnings: tuple[str, ...]
 
 
-def open_session_input(
-    path: str | Path, params: Params | None, units: str = "m", trajectory: Trajectory | None = None
-) -> tuple[Session | SessionReader, Params]:
-    """Open a session file or import a CSV; the parameters to use (given, the session's own, or defaults).
-
-    Returns
-    -------
-    (source, params): ``source`` has ``len()``, ``read(start, stop)``, ``info``, ``events``,
-    ``references``, ``warnings``; close it if it is a :class:`SessionReader`.
-    """
-    path = input_file(path, "a session file")
-    fmt = sniff_format(path)
-    if fmt is None:
-        if path.suffix.lower() in (".h5", ".hdf5"):
-            raise InputError(path, "not a readable HDF5 file (empty, truncated or not HDF5)")
-        return load_csv_session(path, params or Params(), units, trajectory), params or Params()
-    if fmt != SESSION_FORMAT:
-        raise InputError(
-            path,
-            f"is a {fmt or 'non-wiggle HDF5'} file, expected a wiggle-session",
-            "attribute format",
-        )
-    reader = SessionReader(path)
-    if params is None:
-        try:
-            params = Params.from_dict(reader.info.params, origin=f"{path} (stored)", path=path)
-        except InputError:
-            reader.close()
-            raise
-    return reader, params
-
-
 def compute_profile(
     input_path: str | Path,
     output_path: str | Path,
@@ -167,190 +134,39 @@ def _compute(
     progress: ProgressCallback | None,
     chunk_samples: int,
 ) -> ComputeSummary:
+    """The stages, in order: read (rate and window), plan (threads, pieces, chunks), the
+    provenance, then kernel, finish and write chunk by chunk, then the summary."""
     n = len(source)
-    stated = source.info.rate_hz
-    # The window is T seconds of the data's own samples: measure the rate; a rate_hz
-    # attribute that disagrees would silently make a window of the wrong length.
-    head = source.read(0, min(n, 10_000), fields=()).t
-    measured = 1.0 / float(np.median(np.diff(head))) if len(head) > 1 else stated
-    warnings_rate = []
-    if stated > 0 and abs(measured - stated) <= 0.01 * stated:
-        rate = stated  # they agree: the stated value, exactly
-    else:
-        rate = measured
-        if stated > 0:
-            warnings_rate.append(
-                f"{input_path}: the samples are {measured:.4g} Hz apart, the rate_hz attribute "
-                f"says {stated:.4g} Hz; the window uses the measured {measured:.4g} Hz"
-            )
-    if not (rate > 0 and math.isfinite(rate)):
-        raise InputError(
-            input_path, f"sample rate must be positive, got {rate}", "dataset /samples/t"
-        )
-    window = params.method.window_samples(rate)
-    if window < 3:
-        raise InputError(
-            input_path,
-            f"window of {params.method.window_s} s at {rate:g} Hz is {window} samples; at least 3 needed",
-        )
-    if n < window:
-        raise InputError(
-            input_path,
-            f"{n} samples, fewer than one window ({window} samples = {params.method.window_s:g} s at {rate:g} Hz)",
-        )
-    warnings = list(source.warnings) + warnings_rate
-
-    def whole(step: int) -> int:
-        """The chunk in whole pieces of ``step`` rows if it holds one, else whole windows."""
-        unit = step if chunk_samples >= step else window
-        return max(1, chunk_samples // unit) * unit
-
-    # The kernel on the CPUs less one: one is left to the read-ahead, append and hash
-    # threads, which beside the kernel need about a core's worth (0.38 CPU-s on 1e6
-    # samples against the kernel's 0.3 s); on two cores a second kernel thread only made
-    # every thread wait for the others (1e6 samples, medians of 12 interleaved runs:
-    # 0.46-0.48 s end to end with one kernel thread, 0.49-0.51 s with two). At most one
-    # thread per 32k-row piece of the chunk, the rule from before the piece depended on
-    # the threads: with the default chunk, one thread however many CPUs (more threads on
-    # more cores are not measured). Then chunks of whole pieces for that many threads.
-    threads = default_threads(min(n, whole(piece_step(window, PIECE_ROWS)) + window), spare=1)
-    step = piece_step(window, piece_rows_for(threads))
-    chunk = whole(step)
-    m, h = params.method, params.haptic
-    sha256 = ""  # filled in when the profile is finished (see below)
-    arguments: dict[str, Any] = {"params": params.origin, "window_samples": window}
-    sources = [provenance.source(input_path, sha256)]
-    if trajectory is not None:
-        # A trajectory given in memory (library use) has no file to name or hash.
-        arguments["trajectory"] = str(trajectory.path) if trajectory.path else "(in memory)"
-        if trajectory.path is not None:
-            sources.append(provenance.source(trajectory.path))
+    rate, rate_warnings = _sample_rate(source, input_path)
+    window = _window_samples(params, rate, n, input_path)
+    warnings = list(source.warnings) + rate_warnings
+    plan = _ChunkPlan.for_input(n, window, chunk_samples)
     refinement = _refinement(source, input_path, window / rate, params)
-    if refinement is not None:
-        prior = refinement.prior
-        arguments["prior"] = str(prior.path)
-        arguments["overwrite_spans_s"] = [
-            [a, b if math.isfinite(b) else None] for a, b in refinement.spans
-        ]
-        arguments["blend_s"] = window / rate
-        sources.append(provenance.source(prior.path, prior.sha256, prior.profile.info.history))
-    info = ProfileInfo(
-        source_file=str(input_path),
-        source_sha256=sha256,
-        rate_hz=rate,
-        window_samples=window,
-        params=params.to_dict(),
-        history=(operation("refine" if refinement else "compute", arguments, sources),),
-    )
-    ranges = _ValidRanges()
-    t_first = t_last = 0.0
+    info = _profile_info(input_path, params, trajectory, refinement, rate, window)
     # The equilibrium orientation: the given trajectory's (a trajectory replaces the
     # session's path, orientation included), else the session's own; else unknown.
     if trajectory is not None:
         orientation_from = "trajectory" if trajectory.orientation is not None else None
     else:
         orientation_from = "session" if source.has("ee_orientation") else None
+    finish = _Finish(params, trajectory, orientation_from, refinement)
     with atomic_output(output_path, force) as tmp:
         writer = ProfileWriter(tmp, info, orientation=orientation_from is not None, rows=n)
-
-        def finish_rows(rows: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-            """A chunk's columns from the kernel's rows, in the append thread (so this
-            overlaps the next chunk's kernel): positions and orientations from the
-            trajectory, the haptic stiffness, the blend with the prior, the ranges."""
-            t, gains = rows["t"], rows.pop("gains")
-            if trajectory is not None:
-                rows["position"] = trajectory.at(t)
-                if orientation_from == "trajectory":
-                    rows["orientation"] = trajectory.orientation_at(t)
-            rows["haptic_stiffness"] = haptic_stiffness(rows["stiffness"], m, h)
-            if refinement is not None:
-                rows.update(refinement.apply(t, rows))
-                gains = np.linalg.eigvalsh(rows["stiffness"])
-            ranges.add(rows["stiffness"], gains, rows["valid"])
-            return rows
-
-        # The input's hash is read in a thread of its own while the compute runs (hashlib
-        # and file reads release the GIL); it is needed only when the profile is finished.
-        hashing = FileHash(input_path)
-        appends: BackgroundAppender | None = None
-        reads: _ReadAhead | None = None
-        kernel: BatchKernel | None = None
-        try:
-            appends = BackgroundAppender(writer, prepare=finish_rows)
-            kernel = BatchKernel(window, m, threads, piece_rows=step)
-            fields = ("ee_orientation",) if orientation_from else ()
-            spans = [
-                (start, min(start + chunk, n), window if start else 0)
-                for start in range(0, n, chunk)
-            ]
-
-            def read(start: int, stop: int) -> tuple[Samples, np.ndarray]:
-                # The perturbations too, in the read-ahead thread: off the kernel's path.
-                samples = source.read(start, stop, fields=fields)
-                return samples, samples.perturbation
-
-            reads = _ReadAhead(read, spans)
-            # Output buffers in a ring, reused chunk after chunk (no fresh pages): a chunk's
-            # rows are in the append queue (2), being appended (1) or being computed (1).
-            # No frames: the profile stores them as quaternions.
-            ring = [
-                empty_batch(min(n, chunk + window), frame=False) for _ in range(min(len(spans), 4))
-            ]
-            for k, ((start, stop, lead), (s, p)) in enumerate(zip(spans, reads, strict=True)):
-                # The lead rows (the window before the chunk) are discarded: not computed.
-                batch = kernel(
-                    p, batch_rows(ring[k % len(ring)], 0, stop - start + lead), from_row=lead
-                )
-                keep = slice(lead, None)
-                t = s.t[keep]
-                if start == 0:
-                    t_first = float(t[0])
-                else:
-                    if float(t[0]) <= t_last:
-                        raise InputError(input_path, "time not strictly increasing", f"row {start}")
-                t_last = float(t[-1])
-                rows = {
-                    "t": t,
-                    "stiffness": batch.stiffness[keep],
-                    "axes": batch.axes[keep],
-                    "rotation": batch.rotation[keep],
-                    "valid": batch.valid[keep],
-                    "covariance": batch.covariance[keep],
-                    "gains": batch.gains[keep],
-                }
-                if trajectory is None:
-                    rows["position"] = s.ee[keep]
-                if orientation_from == "session":
-                    rows["orientation"] = s.ee_orientation[keep]
-                appends.put(**rows)
-                if progress is not None:
-                    progress(stop, n)
-            appends.close()
-            trials = trials_from_events(source.events)
-            sha256 = hashing.result()
-            info = _with_input_hash(info, input_path, sha256)
-            writer.finish(trials, source.references, info)
-        except BaseException:
-            hashing.cancel()
-            if reads is not None:
-                reads.stop()
-            if appends is not None:
-                appends.abort()
-            writer.abort()
-            raise
-        finally:
-            if kernel is not None:
-                kernel.close()
+        t_first, t_last, trials = _kernel_and_write(
+            source, input_path, writer, info, plan, params, orientation_from, finish, progress
+        )
     if trajectory is not None and not trajectory.covers(t_first, t_last):
         warnings.append(
             f"{trajectory.path}: trajectory spans {trajectory.t[0]:g}-{trajectory.t[-1]:g} s, "
             f"the session {t_first:g}-{t_last:g} s; positions outside are held at the ends"
         )
+    m = params.method
     if abs(rate - m.rate_hz) > 0.01 * m.rate_hz:
         warnings.append(
             f"{input_path}: sampled at {rate:.4g} Hz, parameters say {m.rate_hz:g} Hz; "
             f"the window is {m.window_s:g} s = {window} samples at the data's rate"
         )
+    ranges = finish.ranges
     return ComputeSummary(
         input=input_path,
         output=output_path,
@@ -367,6 +183,252 @@ def _compute(
         params=params,
         warnings=tuple(warnings),
     )
+
+
+def _sample_rate(source: Session | SessionReader, input_path: Path) -> tuple[float, list[str]]:
+    """The sample rate f_s (Hz) the window is measured in, and a warning where the stored
+    ``rate_hz`` disagrees with the samples' own spacing.
+
+    The window is T seconds of the data's own samples: a ``rate_hz`` attribute that
+    disagrees would silently make a window of the wrong length, so the rate is measured
+    (median spacing of the first 10k samples) and the stated one kept only within 1%.
+    """
+    n = len(source)
+    stated = source.info.rate_hz
+    head = source.read(0, min(n, 10_000), fields=()).t
+    measured = 1.0 / float(np.median(np.diff(head))) if len(head) > 1 else stated
+    warnings = []
+    if stated > 0 and abs(measured - stated) <= 0.01 * stated:
+        rate = stated  # they agree: the stated value, exactly
+    else:
+        rate = measured
+        if stated > 0:
+            warnings.append(
+                f"{input_path}: the samples are {measured:.4g} Hz apart, the rate_hz attribute "
+                f"says {stated:.4g} Hz; the window uses the measured {measured:.4g} Hz"
+            )
+    if not (rate > 0 and math.isfinite(rate)):
+        raise InputError(
+            input_path, f"sample rate must be positive, got {rate}", "dataset /samples/t"
+        )
+    return rate, warnings
+
+
+def _window_samples(params: Params, rate: float, n: int, input_path: Path) -> int:
+    """L = round(T f_s), checked: at least 3 samples, and no more than the session holds."""
+    window = params.method.window_samples(rate)
+    if window < 3:
+        raise InputError(
+            input_path,
+            f"window of {params.method.window_s} s at {rate:g} Hz is {window} samples; at least 3 needed",
+        )
+    if n < window:
+        raise InputError(
+            input_path,
+            f"{n} samples, fewer than one window ({window} samples = {params.method.window_s:g} s at {rate:g} Hz)",
+        )
+    return window
+
+
+@dataclass(frozen=True)
+class _ChunkPlan:
+    """How the rows are cut: the kernel's threads, its pieces (rows) and the chunks (rows).
+
+    ``spans`` are (start, stop, lead) row indices: each chunk is read with the ``lead``
+    rows (one window) before it, so windows straddling chunk borders are computed exactly.
+    """
+
+    rows: int
+    window: int
+    threads: int
+    piece_rows: int
+    chunk_rows: int
+
+    @classmethod
+    def for_input(cls, n: int, window: int, chunk_samples: int) -> _ChunkPlan:
+        def whole(step: int) -> int:
+            """The chunk in whole pieces of ``step`` rows if it holds one, else whole windows."""
+            unit = step if chunk_samples >= step else window
+            return max(1, chunk_samples // unit) * unit
+
+        # The kernel on the CPUs less one: one is left to the read-ahead, append and hash
+        # threads, which beside the kernel need about a core's worth (0.38 CPU-s on 1e6
+        # samples against the kernel's 0.3 s); on two cores a second kernel thread only made
+        # every thread wait for the others (1e6 samples, medians of 12 interleaved runs:
+        # 0.46-0.48 s end to end with one kernel thread, 0.49-0.51 s with two). At most one
+        # thread per 32k-row piece of the chunk, the rule from before the piece depended on
+        # the threads: with the default chunk, one thread however many CPUs (more threads on
+        # more cores are not measured). Then chunks of whole pieces for that many threads.
+        threads = default_threads(min(n, whole(piece_step(window, PIECE_ROWS)) + window), spare=1)
+        step = piece_step(window, piece_rows_for(threads))
+        return cls(n, window, threads, step, whole(step))
+
+    @property
+    def spans(self) -> list[tuple[int, int, int]]:
+        n, chunk = self.rows, self.chunk_rows
+        return [
+            (start, min(start + chunk, n), self.window if start else 0)
+            for start in range(0, n, chunk)
+        ]
+
+
+def _profile_info(
+    input_path: Path,
+    params: Params,
+    trajectory: Trajectory | None,
+    refinement: Refinement | None,
+    rate: float,
+    window: int,
+) -> ProfileInfo:
+    """The profile's root attributes and its history entry; the input's SHA-256 is filled in
+    when the profile is finished (:func:`_with_input_hash`), hashed meanwhile in a thread."""
+    sha256 = ""
+    arguments: dict[str, Any] = {"params": params.origin, "window_samples": window}
+    sources = [provenance.source(input_path, sha256)]
+    if trajectory is not None:
+        # A trajectory given in memory (library use) has no file to name or hash.
+        arguments["trajectory"] = str(trajectory.path) if trajectory.path else "(in memory)"
+        if trajectory.path is not None:
+            sources.append(provenance.source(trajectory.path))
+    if refinement is not None:
+        prior = refinement.prior
+        arguments["prior"] = str(prior.path)
+        arguments["overwrite_spans_s"] = [
+            [a, b if math.isfinite(b) else None] for a, b in refinement.spans
+        ]
+        arguments["blend_s"] = window / rate
+        sources.append(provenance.source(prior.path, prior.sha256, prior.profile.info.history))
+    return ProfileInfo(
+        source_file=str(input_path),
+        source_sha256=sha256,
+        rate_hz=rate,
+        window_samples=window,
+        params=params.to_dict(),
+        history=(operation("refine" if refinement else "compute", arguments, sources),),
+    )
+
+
+class _Finish:
+    """A chunk's columns from the kernel's rows, called in the append thread (so this
+    overlaps the next chunk's kernel): positions and orientations from the trajectory, the
+    haptic stiffness, the blend with the prior, and the summary's ranges."""
+
+    def __init__(
+        self,
+        params: Params,
+        trajectory: Trajectory | None,
+        orientation_from: str | None,
+        refinement: Refinement | None,
+    ) -> None:
+        self.params, self.trajectory = params, trajectory
+        self.orientation_from, self.refinement = orientation_from, refinement
+        self.ranges = _ValidRanges()
+
+    def __call__(self, rows: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        t, gains = rows["t"], rows.pop("gains")
+        if self.trajectory is not None:
+            rows["position"] = self.trajectory.at(t)
+            if self.orientation_from == "trajectory":
+                rows["orientation"] = self.trajectory.orientation_at(t)
+        rows["haptic_stiffness"] = haptic_stiffness(
+            rows["stiffness"], self.params.method, self.params.haptic
+        )
+        if self.refinement is not None:
+            rows.update(self.refinement.apply(t, rows))
+            gains = np.linalg.eigvalsh(rows["stiffness"])
+        self.ranges.add(rows["stiffness"], gains, rows["valid"])
+        return rows
+
+
+def _kernel_and_write(
+    source: Session | SessionReader,
+    input_path: Path,
+    writer: ProfileWriter,
+    info: ProfileInfo,
+    plan: _ChunkPlan,
+    params: Params,
+    orientation_from: str | None,
+    finish: _Finish,
+    progress: ProgressCallback | None,
+) -> tuple[float, float, list[Trial]]:
+    """Chunk by chunk: read (a thread ahead), the kernel (here), finish and append (the
+    append thread); then the trials and the input's hash, and the profile finished.
+
+    Returns (t_first, t_last, trials): the first and last sample times (s) and the trials.
+    On any error every thread started here is stopped and the profile aborted.
+    """
+    n, window = plan.rows, plan.window
+    # The input's hash is read in a thread of its own while the compute runs (hashlib
+    # and file reads release the GIL); it is needed only when the profile is finished.
+    hashing = FileHash(input_path)
+    appends: BackgroundAppender | None = None
+    reads: _ReadAhead | None = None
+    kernel: BatchKernel | None = None
+    t_first = t_last = 0.0
+    try:
+        appends = BackgroundAppender(writer, prepare=finish)
+        kernel = BatchKernel(window, params.method, plan.threads, piece_rows=plan.piece_rows)
+        fields = ("ee_orientation",) if orientation_from else ()
+        spans = plan.spans
+
+        def read(start: int, stop: int) -> tuple[Samples, np.ndarray]:
+            # The perturbations too, in the read-ahead thread: off the kernel's path.
+            samples = source.read(start, stop, fields=fields)
+            return samples, samples.perturbation
+
+        reads = _ReadAhead(read, spans)
+        # Output buffers in a ring, reused chunk after chunk (no fresh pages): a chunk's
+        # rows are in the append queue (2), being appended (1) or being computed (1).
+        # No frames: the profile stores them as quaternions.
+        ring = [
+            empty_batch(min(n, plan.chunk_rows + window), frame=False)
+            for _ in range(min(len(spans), 4))
+        ]
+        for k, ((start, stop, lead), (s, p)) in enumerate(zip(spans, reads, strict=True)):
+            # The lead rows (the window before the chunk) are discarded: not computed.
+            batch = kernel(
+                p, batch_rows(ring[k % len(ring)], 0, stop - start + lead), from_row=lead
+            )
+            keep = slice(lead, None)
+            t = s.t[keep]
+            if start == 0:
+                t_first = float(t[0])
+            else:
+                if float(t[0]) <= t_last:
+                    raise InputError(input_path, "time not strictly increasing", f"row {start}")
+            t_last = float(t[-1])
+            rows = {
+                "t": t,
+                "stiffness": batch.stiffness[keep],
+                "axes": batch.axes[keep],
+                "rotation": batch.rotation[keep],
+                "valid": batch.valid[keep],
+                "covariance": batch.covariance[keep],
+                "gains": batch.gains[keep],
+            }
+            if finish.trajectory is None:
+                rows["position"] = s.ee[keep]
+            if orientation_from == "session":
+                rows["orientation"] = s.ee_orientation[keep]
+            appends.put(**rows)
+            if progress is not None:
+                progress(stop, n)
+        appends.close()
+        trials = trials_from_events(source.events)
+        sha256 = hashing.result()
+        writer.finish(trials, source.references, _with_input_hash(info, input_path, sha256))
+    except BaseException:
+        hashing.cancel()
+        if reads is not None:
+            reads.stop()
+        if appends is not None:
+            appends.abort()
+        writer.abort()
+        raise
+    finally:
+        if kernel is not None:
+            kernel.close()
+    return t_first, t_last, trials
 
 
 def profile_of_session(

@@ -22,11 +22,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from wiggle.compute import open_session_input
 from wiggle.errors import InputError
 from wiggle.files.profile import Profile, read_profile
 from wiggle.files.provenance import file_sha256
 from wiggle.files.session import SessionReader
+from wiggle.files.session_input import open_session_input
 from wiggle.params import Params
 from wiggle.plots.backend import (
     FigureSize,
