@@ -17,6 +17,7 @@ from wiggle_cli import (
     record,
     references,
     score,
+    simulate,
     view,
 )
 from wiggle_cli.console import State, run_main
@@ -61,6 +62,7 @@ app.command("demo")(demo.demo)
 app.command("references")(references.references)
 app.add_typer(presets.presets_app, name="presets")
 app.command("view")(view.view)
+app.command("simulate")(simulate.simulate_command)
 
 
 def main() -> None:

@@ -16,8 +16,18 @@ presets_app = typer.Typer(
     no_args_is_help=False,
 )
 
-_KIND_LABELS = {"params": "parameters", "references": "references", "example": "example"}
-_OPTIONS = {"params": "--params NAME", "references": "--references NAME", "example": ""}
+_KIND_LABELS = {
+    "params": "parameters",
+    "references": "references",
+    "example": "example",
+    "robot": "robot",
+}
+_OPTIONS = {
+    "params": "--params NAME",
+    "references": "--references NAME",
+    "example": "",
+    "robot": "--robot NAME",
+}
 
 
 @presets_app.callback()

@@ -34,6 +34,7 @@ RANKS = {
     "study": 6,
     "export": 6,
     "devices": 6,
+    "robot": 6,
     "authoring": 7,
     "inspect": 8,
     "plots": 8,
@@ -41,6 +42,7 @@ RANKS = {
     # the workflows on top
     "recorder": 9,
     "batch": 9,
+    "simulation": 9,
 }
 
 #: What the library never imports: the CLI and the terminal's packages are the CLI's.

@@ -18,6 +18,7 @@ SHIPPED = {
     "study-icar2021": ("params", REPO / "profiles" / "study-icar2021.toml"),
     "icar2021": ("references", REPO / "profiles" / "references" / "icar2021.toml"),
     "fig3": ("example", REPO / "profiles" / "examples" / "fig3.csv"),
+    "panda": ("robot", REPO / "profiles" / "robots" / "panda.xml"),
 }
 
 
@@ -74,7 +75,7 @@ def test_unknown_name_lists_the_names():
         find_preset("nope")
     assert (
         str(exc.value)
-        == "no preset named 'nope' (there are: default, study-icar2021, icar2021, fig3)"
+        == "no preset named 'nope' (there are: default, study-icar2021, icar2021, fig3, panda)"
     )
 
 
@@ -89,6 +90,7 @@ def test_cli_presets_lists_and_shows(wiggle, tmp_path):
         "study-icar2021": "parameters",
         "icar2021": "references",
         "fig3": "example",
+        "panda": "robot",
     }
 
     for name, (_, path) in SHIPPED.items():

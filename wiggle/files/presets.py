@@ -6,7 +6,8 @@ so a preset name works from any directory:
 
 - parameter sets: ``profiles/*.toml`` (``default``, ``study-icar2021``);
 - reference sets: ``profiles/references/*.toml`` (``icar2021``);
-- example sessions: ``profiles/examples/*.csv`` (``fig3``).
+- example sessions: ``profiles/examples/*.csv`` (``fig3``);
+- robot models: ``profiles/robots/*.xml`` (``panda``), MJCF for ``wiggle simulate``.
 
 A preset's name is its file name without the suffix. Where a command takes a file it also
 takes a preset name of the right kind; an existing path always wins over a name.
@@ -21,13 +22,14 @@ from typing import Literal
 
 from wiggle.errors import InputError
 
-Kind = Literal["params", "references", "example"]
+Kind = Literal["params", "references", "example", "robot"]
 
 #: Each kind's folder below the presets' root and its files' suffix.
 _LAYOUT: dict[str, tuple[str, str]] = {
     "params": ("", ".toml"),
     "references": ("references", ".toml"),
     "example": ("examples", ".csv"),
+    "robot": ("robots", ".xml"),
 }
 
 #: What each shipped file is, for ``wiggle presets``. A file that is missing here is still a
@@ -37,6 +39,7 @@ _SUMMARIES: dict[str, str] = {
     "study-icar2021": "the ICAR 2021 user study: sigma 0.08-0.5 m, for the icar2021 references",
     "icar2021": "the study's 144 reference ellipsoids: 1/2 DoF x horizontal/vertical, 4 repetitions",
     "fig3": "Fig. 3 input: a 1 Hz wiggle along x from 4.5 s, 600 N/m expected; 10 s at 100 Hz",
+    "panda": "Franka Emika Panda for wiggle simulate: Franka's DH table and limits, Gaz et al. inertials",
 }
 
 
@@ -47,7 +50,7 @@ class Preset:
     Attributes
     ----------
     name : the file name without suffix, what ``--params`` / ``--references`` accept.
-    kind : ``"params"``, ``"references"`` or ``"example"``.
+    kind : ``"params"``, ``"references"``, ``"example"`` or ``"robot"``.
     path : where the file is (inside the installed package, or the checkout's ``profiles/``).
     summary : one line saying what it is.
     """
@@ -65,7 +68,7 @@ def presets_root() -> Path:
 
 
 def list_presets(kind: Kind | None = None) -> list[Preset]:
-    """Every shipped preset (of one ``kind``), in the order params, references, examples."""
+    """Every shipped preset (of one ``kind``), in the order params, references, examples, robots."""
     found = []
     root = presets_root()
     for k, (folder, suffix) in _LAYOUT.items():
@@ -117,7 +120,12 @@ def resolve(spec: str | Path, kind: Kind | None = None) -> Path:
         raise InputError(path, f"no such file, and {exc.detail}") from None
 
 
-_KIND_NAMES = {"params": "parameter", "references": "reference-set", "example": "example"}
+_KIND_NAMES = {
+    "params": "parameter",
+    "references": "reference-set",
+    "example": "example",
+    "robot": "robot-model",
+}
 
 
 def _first_comment(path: Path) -> str:

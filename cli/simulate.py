@@ -1,0 +1,130 @@
+"""``wiggle simulate``: a profile executed by a simulated arm, probed, with a verdict."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import typer
+from rich.table import Table
+
+from wiggle.export.damping import DEFAULT_MASS_KG, DampingModel
+from wiggle.export.targets import TARGETS
+from wiggle.simulation import SimulateOptions, SimulationResult, simulate
+from wiggle_cli.console import err, out, progress_bar, warn
+
+
+def _floats(text: str, count: int | None, option: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        values = ()
+    if not values or (count is not None and len(values) != count):
+        what = f"{count} numbers" if count else "numbers"
+        raise typer.BadParameter(
+            f"expected {what} separated by commas, got {text!r}", param_hint=option
+        )
+    return values
+
+
+def simulate_command(
+    source: Path = typer.Argument(
+        ...,
+        help="Profile .h5, or an export (.npz, .json) to check what the robot gets.",
+        show_default=False,
+    ),
+    output: Path | None = typer.Option(None, "-o", "--output", help="Result file (.h5) to write."),
+    robot: str = typer.Option("panda", "--robot", help="MJCF file, or a shipped robot: panda."),
+    at: str | None = typer.Option(
+        None, "--at", help="Place the trajectory's start at x,y,z (m, robot base frame)."
+    ),
+    target: str = typer.Option(
+        "generic", "--target", help=f"Controller target, as for export: {', '.join(TARGETS)}."
+    ),
+    damping_ratio: float = typer.Option(1.0, "--damping-ratio", help="ζ of the damping."),
+    mass: float = typer.Option(DEFAULT_MASS_KG, "--mass", help="Scalar mass of the damping, kg."),
+    robot_inertia: bool = typer.Option(
+        False, "--robot-inertia", help="Damping from the arm's own inertia Λ(q(t)) (not --mass)."
+    ),
+    clamp: bool = typer.Option(False, "--clamp", help="Clamp and rate-limit, as export --clamp."),
+    probe_at: str | None = typer.Option(None, "--probe-at", help="Probe times T,... s."),
+    probe_every: float | None = typer.Option(None, "--probe-every", help="Probe every S s."),
+    probe_force: float = typer.Option(5.0, "--probe-force", help="The push, N."),
+    friction: str = typer.Option("both", "--friction", help="Joint friction: both, off or on."),
+    tolerance: float = typer.Option(
+        0.05, "--tolerance", help="Exit 1 when realised/commanded K misses 1 by more."
+    ),
+    playing: bool = typer.Option(
+        True, "--playing/--no-playing", help="Also probe while the profile plays."
+    ),
+    force: bool = typer.Option(False, "--force", help="Overwrite an existing result file."),
+) -> None:
+    """Execute a profile on a simulated arm; realised against commanded stiffness and damping."""
+    try:
+        options = SimulateOptions(
+            robot=robot,
+            target=target,
+            damping=DampingModel(damping_ratio=damping_ratio, mass_kg=mass),
+            robot_inertia=robot_inertia,
+            clamp=clamp,
+            at_m=_floats(at, 3, "--at") if at is not None else None,  # type: ignore[arg-type]
+            probe_at_s=_floats(probe_at, None, "--probe-at") if probe_at is not None else (),
+            probe_every_s=probe_every,
+            probe_force_n=probe_force,
+            friction=friction,  # type: ignore[arg-type]
+            tolerance=tolerance,
+            playing=playing,
+        )
+    except ValueError as exc:
+        name, _, message = str(exc).partition(": ")
+        raise typer.BadParameter(message, param_hint=name) from None
+    if target not in TARGETS:
+        raise typer.BadParameter(f"expected one of {', '.join(TARGETS)}", param_hint="--target")
+    with progress_bar(f"simulating {source.name}") as bar:
+        task = bar.add_task(f"simulating {source.name}", total=None)
+        result = simulate(source, options, output, force, lambda *_: bar.advance(task))
+    print_simulation(result)
+    if not result.ok:
+        err.print(
+            f"error: {source}: realised stiffness misses the commanded by "
+            f"{result.worst_deviation:.1%} (tolerance {result.tolerance:.1%})",
+            markup=False,
+        )
+        raise SystemExit(1)
+
+
+def print_simulation(result: SimulationResult) -> None:
+    for line in result.warnings:
+        warn(line)
+    for case in result.cases:
+        title = "friction on (upper bound)" if case.friction else "friction off"
+        table = Table(title=f"{title}: realised / commanded along K's principal axes")
+        for column in ("t s", "K N/m", "frozen", "playing", "ζ", "settle s", "mass kg"):
+            table.add_column(column, justify="right")
+        for p in case.probes:
+            k = np.linalg.eigvalsh(p.commanded)
+            for a in range(3):
+                table.add_row(
+                    f"{p.time_s:.2f}" if a == 0 else "",
+                    f"{k[a]:.0f}",
+                    f"{p.frozen_ratio[a]:.3f}",
+                    "-" if not np.isfinite(p.playing_ratio[a]) else f"{p.playing_ratio[a]:.3f}",
+                    f"{p.damping_ratio[a]:.2f}",
+                    f"{p.settling_s[a]:.2f}",
+                    f"{p.apparent_mass_kg[a]:.1f}",
+                )
+        out.print(table)
+        out.print(
+            f"tracking error max {case.tracking_max_m * 1000:.2f} mm, rms "
+            f"{case.tracking_rms_m * 1000:.2f} mm; torque use max "
+            f"{case.torque_share.max():.0%}; joint-limit margin min "
+            f"{np.degrees(case.limit_margin_rad.min()):.1f} deg"
+        )
+    verdict = "within" if result.ok else "outside"
+    out.print(
+        f"worst |realised/commanded - 1| without friction: {result.worst_deviation:.2%} "
+        f"({verdict} the tolerance {result.tolerance:.1%}); pushes of {result.probe_force_n:g} N "
+        f"held {result.hold_s:.2f} s"
+    )
+    if result.output is not None:
+        out.print(f"wrote {result.output}")
