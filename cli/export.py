@@ -77,6 +77,14 @@ def export(
     inertia: Path | None = typer.Option(
         None, "--inertia", help="3x3 inertia, kg (CSV or JSON): double diagonalisation."
     ),
+    robot: str | None = typer.Option(
+        None,
+        "--robot",
+        help="Damping from this arm's own inertia along the trajectory: panda or an MJCF file.",
+    ),
+    at: str | None = typer.Option(
+        None, "--at", help="Place the trajectory's start at x,y,z, m (base frame)."
+    ),
     target: TargetName = typer.Option(
         TargetName.generic, "--target", help="Controller whose bounds are checked."
     ),
@@ -142,6 +150,19 @@ def export(
     """Export a stiffness profile for an impedance controller, after safety checks."""
     if mass is not None and inertia is not None:
         raise typer.BadParameter("give --mass or --inertia, not both", param_hint="--mass")
+    if robot is not None and (mass is not None or inertia is not None):
+        raise typer.BadParameter(
+            "--robot takes the damping's inertia from the arm: not with --mass or --inertia",
+            param_hint="--robot",
+        )
+    at_m = None
+    if at is not None:
+        try:
+            at_m = tuple(float(v) for v in at.split(","))
+        except ValueError:
+            at_m = ()
+        if len(at_m) != 3:
+            raise typer.BadParameter(f"expected x,y,z, got {at!r}", param_hint="--at")
     if output is None and not check_only:
         raise typer.BadParameter("give -o OUTPUT (or --check-only)", param_hint="-o")
     if inertia is not None:
@@ -192,6 +213,8 @@ def export(
             start_time=start_time,
             stiffness_frame=stiffness_frame,
             filter_time_constant_s=filter_time_constant,
+            at_m=at_m,  # type: ignore[arg-type]
+            robot_inertia=_robot_inertia(robot) if robot is not None else None,
         )
     except ValueError as exc:
         name, _, message = str(exc).partition(": ")
@@ -202,6 +225,14 @@ def export(
         failed = "; ".join(c.describe() for c in result.report.failed)
         err.print(f"error: {profile}: checks failed: {failed}", markup=False)
         raise SystemExit(1)
+
+
+def _robot_inertia(robot: str):  # type: ignore[no-untyped-def]
+    """The arm's inertia along the trajectory (MuJoCo, the sim extra, loaded only here)."""
+    from wiggle.robot.inertia import InertiaAlongPath
+    from wiggle.robot.model import load_arm
+
+    return InertiaAlongPath(load_arm(robot))
 
 
 def print_export_result(result: ExportResult, check_only: bool) -> None:

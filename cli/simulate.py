@@ -57,7 +57,12 @@ def simulate_command(
     playing: bool = typer.Option(
         True, "--playing/--no-playing", help="Also probe while the profile plays."
     ),
-    force: bool = typer.Option(False, "--force", help="Overwrite an existing result file."),
+    picture: Path | None = typer.Option(
+        None,
+        "--picture",
+        help="PNG of the arm at the first probe, commanded and realised ellipsoids.",
+    ),
+    force: bool = typer.Option(False, "--force", help="Overwrite existing output files."),
 ) -> None:
     """Execute a profile on a simulated arm; realised against commanded stiffness and damping."""
     try:
@@ -82,7 +87,7 @@ def simulate_command(
         raise typer.BadParameter(f"expected one of {', '.join(TARGETS)}", param_hint="--target")
     with progress_bar(f"simulating {source.name}") as bar:
         task = bar.add_task(f"simulating {source.name}", total=None)
-        result = simulate(source, options, output, force, lambda *_: bar.advance(task))
+        result = simulate(source, options, output, force, lambda *_: bar.advance(task), picture)
     print_simulation(result)
     if not result.ok:
         err.print(
@@ -128,3 +133,5 @@ def print_simulation(result: SimulationResult) -> None:
     )
     if result.output is not None:
         out.print(f"wrote {result.output}")
+    if result.picture is not None:
+        out.print(f"wrote {result.picture}")

@@ -190,6 +190,7 @@ class SimulationResult:
     inertia_kg: np.ndarray
     warnings: tuple[str, ...]
     damping: dict[str, object]
+    picture: Path | None = None
 
     @property
     def frictionless(self) -> CaseResult | None:
@@ -215,8 +216,13 @@ def simulate(
     output: str | Path | None = None,
     force: bool = False,
     progress=None,  # type: ignore[no-untyped-def]
+    picture: str | Path | None = None,
 ) -> SimulationResult:
     """Simulate ``source`` (a profile, or an ``npz``/``json`` export) and probe the arm.
+
+    ``picture``: a PNG of the arm at the first probe time, the commanded and the realised
+    compliance ellipsoids at the tool and the next 3 s of the trajectory
+    (:func:`wiggle.robot.picture.render_arm`).
 
     Raises
     ------
@@ -227,6 +233,10 @@ def simulate(
     source = input_file(source, "a profile or an export (npz, json)")
     if output is not None:
         output = check_output(Path(output), force, inputs=(source,))
+    if picture is not None:
+        picture = check_output(Path(picture), force, inputs=(source,))
+        if picture.suffix.lower() != ".png":
+            raise InputError(picture, "the picture is written as PNG: give a .png name")
     warnings: list[str] = []
     commands, info = _commands(source, options, warnings)
     commands = _placed(commands, source, options, warnings)
@@ -264,7 +274,27 @@ def simulate(
     )
     if output is not None:
         write_result(result, output, force)
+    if picture is not None:
+        _picture(arm, commands, path, cases[0], Path(picture), force)
+        result = replace(result, picture=Path(picture))
     return result
+
+
+def _picture(
+    arm: Arm, commands: Commands, path: JointPath, case: CaseResult, out: Path, force: bool
+) -> None:
+    from wiggle.robot.picture import render_arm
+
+    probe = case.probes[0]
+    i = _index(commands, probe.time_s)
+    step = max(1, round(commands.rate_hz / 100.0))
+    ahead = commands.position[
+        i : i + round(3.0 * commands.rate_hz) : max(1, round(commands.rate_hz / 20))
+    ]
+    with atomic_output(out, force) as tmp:
+        render_arm(
+            arm, path.q[min(i // step, len(path.q) - 1)], tmp, probe.commanded, probe.frozen, ahead
+        )
 
 
 def _commands(source: Path, options: SimulateOptions, warnings: list[str]) -> tuple[Commands, dict]:

@@ -31,10 +31,16 @@
   </default>
   <visual>
     <global offwidth="1280" offheight="960"/>
+    <headlight ambient="0.35 0.35 0.35" diffuse="0.4 0.4 0.4"/>
   </visual>
+  <asset>
+    <texture type="skybox" builtin="gradient" rgb1="0.93 0.95 0.98" rgb2="0.72 0.76 0.82" width="64" height="64"/>
+    <texture name="grid" type="2d" builtin="checker" rgb1="0.82 0.83 0.85" rgb2="0.74 0.75 0.78" width="256" height="256"/>
+    <material name="floor" texture="grid" texrepeat="6 6"/>
+  </asset>
   <worldbody>
-    <light pos="0.6 -1.2 2.0" dir="-0.3 0.6 -1" diffuse="0.8 0.8 0.8"/>
-    <geom name="floor" type="plane" size="1.5 1.5 0.02" rgba="0.55 0.58 0.62 1" group="0"/>
+    <light pos="0.6 -1.2 2.0" dir="-0.3 0.6 -1" diffuse="0.7 0.7 0.7"/>
+    <geom name="floor" type="plane" size="1.5 1.5 0.02" material="floor" group="0"/>
     <body name="link0">
       <inertial pos="-0.041018 -0.00014 0.049974" mass="0.629769" fullinertia="0.00315 0.00388 0.004285 8.2904e-07 0.00015 8.2299e-06"/>
       <geom fromto="0 0 0.03 0 0 0.2" size="0.07"/>

@@ -64,7 +64,7 @@ def panda():
 def test_forward_kinematics_is_franka_dh_table(panda):
     rng = np.random.default_rng(3)
     flange = mujoco.mj_name2id(panda.model, mujoco.mjtObj.mjOBJ_SITE, "flange")
-    for q in [panda.ready, [*np.zeros(7), 0, 0, 0, -1.5, 0, 1.5, 0]] + [
+    for q in [panda.ready, np.array([0, 0, 0, -1.5, 0, 1.5, 0])] + [
         rng.uniform(Q_MIN, Q_MAX) for _ in range(6)
     ]:
         x, _r = panda.tool_pose(q)

@@ -128,10 +128,11 @@ def rate_limit(
     out = k.copy()
     changed = np.zeros(len(t), dtype=bool)
 
-    def margin(ka: np.ndarray, kb: np.ndarray, dt: float) -> float:
+    def margin(ka: np.ndarray, kb: np.ndarray, dt: float, i: int) -> float:
         pair = np.stack([ka, kb])
-        ku = unit(pair)
-        du = unit(model.damping(pair))
+        m = model.at(slice(i, i + 2))  # an inertia that changes along the path: its two
+        ku = m.unit_mass(pair)
+        du = m.unit_mass(m.damping(pair))
         return float(interval_margin(rates(np.array([0.0, dt]), ku, du), alpha)[0])
 
     i = int(np.argmax(bad)) if bad.any() else len(t) - 1
@@ -145,13 +146,13 @@ def rate_limit(
                 break
             i += int(later[0])
             continue
-        if margin(out[i], target, dt) <= -delta:
+        if margin(out[i], target, dt, i) <= -delta:
             out[i + 1] = target
         else:
             lo_s, hi_s = 0.0, 1.0
             for _ in range(BISECTION_STEPS):
                 mid = 0.5 * (lo_s + hi_s)
-                if margin(out[i], out[i] + mid * (target - out[i]), dt) <= -delta:
+                if margin(out[i], out[i] + mid * (target - out[i]), dt, i) <= -delta:
                     lo_s = mid
                 else:
                     hi_s = mid

@@ -22,6 +22,11 @@ Two models, both with damping ratio ζ (``--damping-ratio``, default 1 = critica
   ``M = L Lᵀ``, ``K̂ = L⁻¹ K L⁻ᵀ = U Λ Uᵀ``, ``V = L⁻ᵀ U`` and ``Q = Uᵀ Lᵀ``, hence
   ``D = 2 ζ L K̂^(1/2) Lᵀ``. For ``M = m I`` this is the scalar formula.
 
+* the arm's own inertia along the trajectory (``export --robot``): ``M(t) = Λ(q(t))``, the
+  translational operational-space inertia of the robot model at the joint positions that put
+  the tool on each sample (:mod:`wiggle.robot`), sample by sample in the same double
+  diagonalisation.
+
 Rotational damping (ROS 2 bag only): the same model with unit rotational inertia,
 ``d_rot = 2 ζ sqrt(k_rot)`` N·m·s/rad on each rotational axis.
 
@@ -31,7 +36,7 @@ Shapes: stiffness ``(N, 3, 3)`` N/m in, damping ``(N, 3, 3)`` N·s/m out; matric
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -51,27 +56,45 @@ class DampingModel:
     mass_kg : scalar mass m, kg (used when ``inertia_kg`` is None).
     inertia_kg : 3x3 SPD inertia M as nested tuples (row-major), kg; None for a scalar mass.
     inertia_source : the file the inertia was read from (for the sidecar).
+    inertia_series : (N, 3, 3) SPD inertia per sample, kg, when it changes along the
+        trajectory (``export --robot``); then every batch given to :meth:`damping` and
+        :meth:`unit_mass` is the N samples (or :meth:`at` picks some).
     """
 
     damping_ratio: float = 1.0
     mass_kg: float = DEFAULT_MASS_KG
     inertia_kg: tuple[tuple[float, float, float], ...] | None = None
     inertia_source: str | None = None
+    inertia_series: np.ndarray | None = field(default=None, compare=False, repr=False)
 
     @property
     def inertia(self) -> np.ndarray:
-        """M as a (3, 3) array (``m I`` for a scalar mass)."""
+        """M as a (3, 3) array (``m I`` for a scalar mass; a series' mean)."""
+        if self.inertia_series is not None:
+            return self.inertia_series.mean(axis=0)
         if self.inertia_kg is None:
             return self.mass_kg * np.eye(3)
         return np.array(self.inertia_kg, dtype=float)
 
     @property
     def cholesky(self) -> np.ndarray:
-        """L, lower triangular with ``M = L Lᵀ``."""
+        """L, lower triangular with ``M = L Lᵀ`` ((N, 3, 3) for a series)."""
+        if self.inertia_series is not None:
+            return np.linalg.cholesky(self.inertia_series)
         return np.linalg.cholesky(self.inertia)
+
+    def at(self, index: np.ndarray | list[int] | slice) -> DampingModel:
+        """The model for some samples only (a series is cut to them; others are unchanged)."""
+        if self.inertia_series is None:
+            return self
+        return replace(self, inertia_series=self.inertia_series[index])
 
     def damping(self, stiffness: np.ndarray) -> np.ndarray:
         """D for each K: ``(N, 3, 3)`` N/m -> ``(N, 3, 3)`` N·s/m."""
+        if self.inertia_series is not None:
+            return damping_double_diagonalisation(
+                stiffness, self.inertia_series, self.damping_ratio
+            )
         if self.inertia_kg is None:
             return damping_scalar_mass(stiffness, self.damping_ratio, self.mass_kg)
         return damping_double_diagonalisation(stiffness, self.inertia, self.damping_ratio)
@@ -80,6 +103,8 @@ class DampingModel:
         """``L⁻¹ A L⁻ᵀ``: a stiffness or damping in the coordinates ``y = Lᵀ x`` where the
         inertia is the identity (what the unit-mass stability condition is stated for)."""
         w = np.linalg.inv(self.cholesky)
+        if w.ndim == 3:
+            return symmetrise(w @ a @ np.swapaxes(w, 1, 2))
         return congruence(w, a)
 
     def rotational_damping(self, k_rot: float) -> float:
@@ -88,6 +113,16 @@ class DampingModel:
 
     def describe(self) -> dict[str, object]:
         """Plain data for the sidecar."""
+        if self.inertia_series is not None:
+            eig = np.linalg.eigvalsh(self.inertia_series)
+            return {
+                "model": "double diagonalisation with the robot's inertia along the trajectory",
+                "formula": "K v = lambda M(t) v, M(t) = Lambda(q(t)) = (J_v M_q^-1 J_v^T)^-1",
+                "damping_ratio": self.damping_ratio,
+                "inertia_source": self.inertia_source,
+                "inertia_mean_kg": [list(r) for r in self.inertia.tolist()],
+                "inertia_eigenvalue_range_kg": [float(eig.min()), float(eig.max())],
+            }
         if self.inertia_kg is None:
             return {
                 "model": "scalar mass",
@@ -117,10 +152,13 @@ def damping_double_diagonalisation(
     Parameters
     ----------
     stiffness : (..., 3, 3) SPD, N/m.
-    inertia : (3, 3) SPD, kg.
+    inertia : (3, 3) SPD, kg; or (N, 3, 3), one per sample of an (N, 3, 3) stiffness.
     zeta : damping ratio.
     """
     chol = np.linalg.cholesky(inertia)
     w = np.linalg.inv(chol)
+    if chol.ndim == 3:
+        k_hat = symmetrise(w @ stiffness @ np.swapaxes(w, 1, 2))
+        return symmetrise(2.0 * zeta * (chol @ sqrtm_spd(k_hat) @ np.swapaxes(chol, 1, 2)))
     k_hat = congruence(w, stiffness)  # L⁻¹ K L⁻ᵀ
     return symmetrise(2.0 * zeta * (chol @ sqrtm_spd(k_hat) @ chol.T))

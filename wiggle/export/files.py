@@ -176,7 +176,7 @@ def bag_samples(prepared: Prepared, k: np.ndarray, d: np.ndarray) -> BagSamples:
     o = prepared.options
     s = prepared.samples
     assert s.orientation is not None  # prepare refuses a pose without one
-    model = o.damping
+    model = prepared.damping_model or o.damping
     return BagSamples(
         stamps_ns=bag_stamps_ns(s.t, o.start_time),
         position=s.position,

@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -59,6 +60,19 @@ from wiggle.method.spd import symmetrise
 from wiggle.params import Params
 
 FORMATS = ("matrix", "principal", "diagonal", "json", "npz", "rosbag2", "rosbag1")
+
+
+class RobotInertia(Protocol):
+    """A robot's translational inertia along a trajectory (the robot room implements it;
+    export only calls it, and needs no physics engine of its own)."""
+
+    source: str
+
+    def __call__(
+        self, t: np.ndarray, position: np.ndarray, orientation: np.ndarray | None
+    ) -> np.ndarray: ...
+
+
 #: ROS bags: a ROS 2 bag directory, a ROS 1 ``.bag`` file.
 BAG_FORMATS = ("rosbag2", "rosbag1")
 #: Encodings that send an equilibrium *pose*: a controller drives the end-effector to it,
@@ -140,6 +154,11 @@ class ExportOptions:
         ``"0"`` (the profile's own times, from the epoch: for tests, not for robots).
     stiffness_frame : ``"base"``, or ``"ee"``: K and D written in the end-effector frame.
     filter_time_constant_s : override the target's command filter (0: none), s.
+    at_m : place the trajectory: its first point moves here, m (base frame), the rest with it.
+    robot_inertia : the robot's translational inertia along the trajectory, called on the
+        output samples as ``robot_inertia(t, position, orientation) -> (N, 3, 3)`` kg
+        (:class:`wiggle.robot.inertia.InertiaAlongPath`); D then comes from it sample by
+        sample instead of ``damping``'s mass or inertia. Its ``source`` names the model.
 
     Raises
     ------
@@ -162,6 +181,8 @@ class ExportOptions:
     start_time: str = "now"
     stiffness_frame: str = "base"
     filter_time_constant_s: float | None = None
+    at_m: tuple[float, float, float] | None = None
+    robot_inertia: RobotInertia | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
         if self.format not in FORMATS:
@@ -220,6 +241,10 @@ class ExportOptions:
                 f"--stiffness-frame: {self.layout} applies its stiffness along the root frame's axes; "
                 "ee does not apply"
             )
+        if self.at_m is not None and (
+            len(self.at_m) != 3 or not all(math.isfinite(v) and abs(v) <= 10.0 for v in self.at_m)
+        ):
+            raise ValueError("--at: expected three finite numbers x,y,z within 10 m")
         if self.filter_time_constant_s is not None and not (
             math.isfinite(self.filter_time_constant_s) and self.filter_time_constant_s >= 0
         ):
@@ -313,6 +338,8 @@ class Prepared:
         None; ``samples.stiffness`` and ``damping`` stay in the base frame (what is checked),
         the encoders write them in the stiffness frame.
     executed : what the controller executes through its command filter (None: no filter).
+    damping_model : the damping model D came from (the options', or with the robot's inertia
+        along the trajectory).
     """
 
     samples: Samples
@@ -331,6 +358,7 @@ class Prepared:
     options: ExportOptions
     frame: np.ndarray | None = None
     executed: Executed | None = None
+    damping_model: DampingModel | None = None
 
     def in_stiffness_frame(self, a: np.ndarray) -> np.ndarray:
         """(N, 3, 3) base-frame matrices as written: in the stiffness frame."""
@@ -480,9 +508,12 @@ def prepare(profile: Profile, options: ExportOptions) -> Prepared:
             "orientation: the robot would turn to the identity orientation. Give --orientation "
             "qx,qy,qz,qw, or compute the profile with a trajectory that has qx,qy,qz,qw",
         )
+    position = np.asarray(profile.position, dtype=float)
+    if options.at_m is not None:
+        position = position - position[0] + np.asarray(options.at_m, dtype=float)
     src = Samples(
         t=np.asarray(profile.t, dtype=float),
-        position=np.asarray(profile.position, dtype=float),
+        position=position,
         stiffness=np.asarray(profile.stiffness, dtype=float),
         haptic_stiffness=np.asarray(profile.haptic_stiffness, dtype=float),
         valid=np.asarray(profile.valid, dtype=bool),
@@ -540,6 +571,13 @@ def prepare(profile: Profile, options: ExportOptions) -> Prepared:
                 "(give --orientation, or compute with a trajectory that has qx,qy,qz,qw)",
             )
         frame = Rotation.from_quat(s.orientation).as_matrix()
+    if options.robot_inertia is not None:
+        # The arm's own inertia at each output sample: D follows the robot, not 1 kg.
+        model = replace(
+            model,
+            inertia_series=options.robot_inertia(s.t, s.position, s.orientation),
+            inertia_source=options.robot_inertia.source,
+        )
     k_framed = s.stiffness if frame is None else to_frame(s.stiffness, frame)
     offdiag = offdiagonal_share(k_framed)
     k = s.stiffness
@@ -658,6 +696,7 @@ def prepare(profile: Profile, options: ExportOptions) -> Prepared:
         options=options,
         frame=frame,
         executed=executed,
+        damping_model=model,
     )
 
 

@@ -111,7 +111,7 @@ def build_sidecar(
             if s.orientation is not None
             else "unknown: the profile has none, and no --orientation was given",
         },
-        "damping": prepared.options.damping.describe(),
+        "damping": (prepared.damping_model or prepared.options.damping).describe(),
         "target": prepared.target.as_dict(),
         "bounds_checked": [
             {"label": b.label, "lo_n_per_m": b.lo, "hi_n_per_m": b.hi, "source": b.source}

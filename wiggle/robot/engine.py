@@ -6,6 +6,7 @@ line with the install hint, instead of an ``ImportError`` at import time.
 
 from __future__ import annotations
 
+import os
 from types import ModuleType
 
 from wiggle.errors import WiggleError
@@ -23,7 +24,14 @@ class SimDependencyError(WiggleError):
 
 
 def require_mujoco() -> ModuleType:
-    """The ``mujoco`` module, or :class:`SimDependencyError`."""
+    """The ``mujoco`` module, or :class:`SimDependencyError`.
+
+    Without a display, MuJoCo's offscreen rendering (the README's picture, ``--picture``)
+    needs EGL (a GPU's, or Mesa's software one), and the choice is made when ``mujoco`` is
+    first imported: so it is made here, unless the user set ``MUJOCO_GL``.
+    """
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        os.environ.setdefault("MUJOCO_GL", "egl")
     try:
         import mujoco
     except ImportError:

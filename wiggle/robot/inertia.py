@@ -1,0 +1,66 @@
+"""The arm's translational inertia along a trajectory, for the damping of an export.
+
+For each sample, the joint positions that put the tool on its pose (inverse kinematics,
+continuous along the path: :func:`wiggle.robot.ik.follow`) and the translational
+operational-space inertia there (:meth:`wiggle.robot.model.Arm.translational_inertia`). The
+inverse kinematics runs on at most :data:`RATE_HZ` samples per second; between them Λ is
+interpolated linearly (a convex combination of SPD matrices is SPD), as the inertia changes
+with the arm's configuration, far more slowly than a 1 kHz command.
+
+Shapes: t (N,) s, position (N, 3) m, orientation (N, 4) (x, y, z, w) or None (flange down),
+inertia (N, 3, 3) kg.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from wiggle.robot.ik import follow
+from wiggle.robot.model import Arm
+
+#: The inverse kinematics' sample rate along the trajectory, Hz.
+RATE_HZ = 100.0
+#: Flange down: tool z along the base's -z (quaternion x, y, z, w).
+FLANGE_DOWN = (1.0, 0.0, 0.0, 0.0)
+
+
+class InertiaAlongPath:
+    """``Λ(q(t))`` of ``arm`` at each sample (callable), for ``ExportOptions.robot_inertia``.
+
+    Parameters
+    ----------
+    arm : the robot.
+    source : what the sidecar names as the inertia's source (default: the model file).
+    """
+
+    def __init__(self, arm: Arm, source: str | None = None) -> None:
+        self.arm = arm
+        self.source = source or f"robot model {arm.path} (translational operational-space inertia)"
+
+    def __call__(
+        self, t: np.ndarray, position: np.ndarray, orientation: np.ndarray | None
+    ) -> np.ndarray:
+        from scipy.spatial.transform import Rotation
+
+        n = len(t)
+        if orientation is None:
+            orientation = np.tile(np.asarray(FLANGE_DOWN), (n, 1))
+        # Every sample at most 1 / RATE_HZ apart, the last one always.
+        keep = [0]
+        for i in range(1, n):
+            if t[i] - t[keep[-1]] >= 1.0 / RATE_HZ - 1e-12:
+                keep.append(i)
+        if keep[-1] != n - 1:
+            keep.append(n - 1)
+        index = np.array(keep)
+        rotations = Rotation.from_quat(orientation[index]).as_matrix()
+        path = follow(self.arm, t[index], position[index], rotations, source=None)
+        lam = np.array([self.arm.translational_inertia(q) for q in path.q])
+        if len(index) == n:
+            return lam
+        flat = lam.reshape(len(index), 9)
+        out = np.empty((n, 9))
+        for c in range(9):
+            out[:, c] = np.interp(t, t[index], flat[:, c])
+        out = out.reshape(n, 3, 3)
+        return 0.5 * (out + np.swapaxes(out, 1, 2))
