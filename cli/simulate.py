@@ -127,10 +127,13 @@ def print_simulation(result: SimulationResult) -> None:
         )
     verdict = "within" if result.ok else "outside"
     out.print(
-        f"worst |realised/commanded - 1| without friction: {result.worst_deviation:.2%} "
+        f"worst |realised/commanded - 1| without friction, K frozen: {result.worst_deviation:.2%} "
         f"({verdict} the tolerance {result.tolerance:.1%}); pushes of {result.probe_force_n:g} N "
         f"held {result.hold_s:.2f} s"
     )
+    playing = result.worst_playing_deviation
+    if playing is not None:
+        out.print(f"while the profile plays: {playing:.2%} (K changing under the push)")
     if result.output is not None:
         out.print(f"wrote {result.output}")
     if result.picture is not None:

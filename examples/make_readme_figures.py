@@ -1,4 +1,4 @@
-"""Regenerate the README's figures: docs/img/profile.png, ellipsoids.png and scores.png.
+"""Regenerate the README's figures: docs/img/profile.png, ellipsoids.png, scores.png, robot.png.
 
 - ``profile.png``: the bundled Fig. 3 example (``profiles/examples/fig3.csv``, a 1 Hz
   sinusoid along x from 4.5 s) computed with the paper's parameters and drawn in the
@@ -7,6 +7,9 @@
   references at 0 and 90 degrees), recorded while the end-effector moves along an arc, its
   compliance ellipsoids drawn along the trajectory.
 - ``scores.png``: that participant and two more, scored, in the Fig. 4 a/b layout.
+- ``robot.png``: the same demonstration along a short arc in the Panda's workspace, simulated
+  (``wiggle simulate --picture``) at its most anisotropic moment: the arm, the commanded and
+  the realised compliance ellipsoids, the next 3 s of the path.
 
 Everything is seeded: running it again gives the same pictures. About a minute::
 
@@ -54,6 +57,35 @@ def arc(t0: float, duration_s: float) -> Trajectory:
         [0.5 + 1.5 * np.cos(phi) - 1.5, 1.5 * np.sin(phi), 0.3 + 0.1 * (t - t0) / duration_s]
     )
     return Trajectory(t, position)
+
+
+def reach_arc(t0: float, duration_s: float) -> Trajectory:
+    """A short arc within a Panda's reach, in front of it (base frame, m), from ``t0`` s."""
+    t = t0 + np.linspace(0.0, duration_s, 400)
+    phi = np.linspace(-1.0, 1.0, len(t)) * np.pi / 2
+    position = np.column_stack(
+        [0.5 + 0.05 * np.cos(phi), 0.25 * np.sin(phi), 0.35 + 0.1 * (t - t0) / duration_s]
+    )
+    return Trajectory(t, position)
+
+
+def robot_picture(session: Path, work: Path, out: Path) -> Path:
+    """The demonstration along ``reach_arc``, simulated; the picture at its most
+    anisotropic valid sample."""
+    from wiggle.files.profile import read_profile
+    from wiggle.simulation import SimulateOptions, simulate
+
+    with SessionReader(session) as reader:
+        duration = float(reader.read(len(reader) - 1, len(reader)).t[-1])
+    profile = work / "P1-reach.profile.h5"
+    compute_profile(session, profile, trajectory=reach_arc(0.0, duration))
+    p = read_profile(profile)
+    gains = np.linalg.eigvalsh(p.stiffness)
+    ratio = np.where(p.valid, gains[:, 2] / gains[:, 0], 0.0)
+    t_probe = float(p.t[int(np.argmax(ratio))] - p.t[0])
+    options = SimulateOptions(friction="off", playing=False, probe_at_s=(t_probe,), clamp=True)
+    simulate(profile, options, picture=out, force=True)
+    return out
 
 
 def record_study(directory: Path) -> list[Path]:
@@ -104,6 +136,8 @@ def main() -> None:
             )
         )
         results.append(plot_scores(profiles, args.out / "scores.png", force=True, size=SIZE))
+        robot = robot_picture(sessions[0], work, args.out / "robot.png")
+        print(f"{robot}: {robot.stat().st_size / 1024:.0f} kB, the simulated Panda")
     for r in results:
         for w in r.warnings:
             print(f"warning: {w}")

@@ -198,12 +198,19 @@ class SimulationResult:
 
     @property
     def worst_deviation(self) -> float:
-        """The largest |ratio - 1| of the frictionless case (frozen and playing)."""
+        """The largest |realised/commanded - 1| along a principal axis, K frozen, without
+        friction: the verdict's figure (the steady state a controller promises)."""
         case = self.frictionless or self.cases[0]
-        ratios = [p.frozen_ratio for p in case.probes] + [
-            p.playing_ratio for p in case.probes if np.all(np.isfinite(p.playing_ratio))
-        ]
+        ratios = [p.frozen_ratio for p in case.probes]
         return float(np.max(np.abs(np.concatenate(ratios) - 1.0))) if ratios else 0.0
+
+    @property
+    def worst_playing_deviation(self) -> float | None:
+        """The same while the profile plays (None when not probed): K changing under the
+        push makes the response lag the command, so this is reported, not judged."""
+        case = self.frictionless or self.cases[0]
+        ratios = [p.playing_ratio for p in case.probes if np.all(np.isfinite(p.playing_ratio))]
+        return float(np.max(np.abs(np.concatenate(ratios) - 1.0))) if ratios else None
 
     @property
     def ok(self) -> bool:
