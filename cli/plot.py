@@ -24,6 +24,7 @@ from wiggle.plots import (
     plot_ellipsoids,
     plot_profile,
     plot_scores,
+    plot_simulation,
 )
 from wiggle_cli.console import out, warn
 
@@ -205,3 +206,20 @@ def scores(
         raise typer.BadParameter("give at least one condition field", param_hint="--by")
     fig_size = _size(size, dpi)
     _report(plot_scores(inputs, output, references, chosen, fields, force, fig_size))
+
+
+@plot_app.command("simulation")
+def simulation(
+    result: Path = typer.Argument(
+        ..., help="Result .h5 of wiggle simulate -o.", show_default=False
+    ),
+    output: Path = typer.Option(..., "-o", "--output", help=_OUTPUT_HELP, show_default=False),
+    size: str = typer.Option("10x4", "--size", help=_SIZE_HELP),
+    dpi: float = typer.Option(100.0, "--dpi", help="Dots per inch of a PNG."),
+    force: bool = typer.Option(False, "--force", help="Overwrite an existing output file."),
+) -> None:
+    """What the simulated arm realised against what was commanded.
+
+    Per probe and principal axis, against the commanded stiffness: the realised stiffness (K frozen and while playing) with the tolerance band, the damping ratio with the requested one, the settling time; friction on hollow.
+    """
+    _report(plot_simulation(result, output, force, _size(size, dpi)))

@@ -36,18 +36,17 @@ from wiggle.errors import InputError
 from wiggle.export.damping import DampingModel
 from wiggle.export.pipeline import ExportOptions, prepare_export
 from wiggle.export.targets import get_target
-from wiggle.files.h5format import input_file, sniff_format, write_root_attrs
+from wiggle.files.h5format import input_file, sniff_format
 from wiggle.files.output import atomic_output, check_output
 from wiggle.files.profile import FORMAT as PROFILE_FORMAT
 from wiggle.files.profile import read_profile
+from wiggle.files.simulation_result import write_simulation_result
 from wiggle.robot.controller import Gains
 from wiggle.robot.ik import JointPath, follow
 from wiggle.robot.model import Arm, load_arm
 from wiggle.robot.probes import StepResponse, analyse_step, principal_ratios, realised_stiffness
 from wiggle.robot.run import Commands, Push, execute
 
-FORMAT = "wiggle-simulation"
-FORMAT_VERSION = 1
 #: The controller's tick, s (the Panda's 1 kHz).
 DEFAULT_RATE_HZ = 1000.0
 #: Flange down: the tool's z axis along the base's -z, x along x (quaternion x, y, z, w).
@@ -641,64 +640,38 @@ def _frozen_probe(
 
 
 def write_result(result: SimulationResult, output: Path, force: bool) -> None:
-    """The result as HDF5 (format ``wiggle-simulation``): one group per friction case."""
-    from wiggle.files.h5format import create_hdf5
-
-    units = {
-        "probe_time": "s",
-        "stiffness_commanded": "N/m",
-        "principal_axes": "1",
-        "stiffness_frozen": "N/m",
-        "ratio_frozen": "1",
-        "damping_ratio": "1",
-        "settling_time": "s",
-        "apparent_mass": "kg",
-        "stiffness_playing": "N/m",
-        "stiffness_playing_commanded": "N/m",
-        "ratio_playing": "1",
-        "trace_t": "s",
-        "trace_position": "m",
-        "trace_commanded": "m",
-        "trace_q": "rad",
-        "trace_tau": "N m",
-        "torque_share": "1",
-        "limit_margin": "rad",
+    """The result as HDF5 (:mod:`wiggle.files.simulation_result`): one group per case."""
+    attrs: dict[str, object] = {
+        "source_file": str(result.source),
+        "robot": result.robot,
+        "target": result.target,
+        "hold_s": result.hold_s,
+        "probe_force_n": result.probe_force_n,
+        "tolerance": result.tolerance,
+        "worst_deviation": result.worst_deviation,
+        "ok": result.ok,
+        "damping": result.damping,
+        "warnings": list(result.warnings),
     }
-    with atomic_output(output, force) as tmp:
-        with create_hdf5(tmp) as f:
-            write_root_attrs(f, FORMAT, FORMAT_VERSION, {})
-            f.attrs["source_file"] = str(result.source)
-            f.attrs["robot"] = result.robot
-            f.attrs["target"] = result.target
-            f.attrs["hold_s"] = result.hold_s
-            f.attrs["probe_force_n"] = result.probe_force_n
-            f.attrs["tolerance"] = result.tolerance
-            f.attrs["worst_deviation"] = result.worst_deviation
-            f.attrs["ok"] = result.ok
-            f.attrs["damping"] = json.dumps(result.damping)
-            f.attrs["warnings"] = json.dumps(list(result.warnings))
-            for case in result.cases:
-                g = f.create_group("friction_on" if case.friction else "friction_off")
-                g.attrs["tracking_max_m"] = case.tracking_max_m
-                g.attrs["tracking_rms_m"] = case.tracking_rms_m
-                data = {
-                    "probe_time": np.array([p.time_s for p in case.probes]),
-                    "stiffness_commanded": np.array([p.commanded for p in case.probes]),
-                    "principal_axes": np.array([p.axes for p in case.probes]),
-                    "stiffness_frozen": np.array([p.frozen for p in case.probes]),
-                    "ratio_frozen": np.array([p.frozen_ratio for p in case.probes]),
-                    "damping_ratio": np.array([p.damping_ratio for p in case.probes]),
-                    "settling_time": np.array([p.settling_s for p in case.probes]),
-                    "apparent_mass": np.array([p.apparent_mass_kg for p in case.probes]),
-                    "stiffness_playing": np.array([p.playing for p in case.probes]),
-                    "stiffness_playing_commanded": np.array(
-                        [p.playing_commanded for p in case.probes]
-                    ),
-                    "ratio_playing": np.array([p.playing_ratio for p in case.probes]),
-                    "torque_share": case.torque_share,
-                    "limit_margin": case.limit_margin_rad,
-                    **{f"trace_{k}": v for k, v in case.trace.items()},
-                }
-                for name, values in data.items():
-                    ds = g.create_dataset(name, data=values)
-                    ds.attrs["units"] = units[name]
+    cases = {}
+    for case in result.cases:
+        probes = case.probes
+        cases["friction_on" if case.friction else "friction_off"] = {
+            "tracking_max_m": case.tracking_max_m,
+            "tracking_rms_m": case.tracking_rms_m,
+            "probe_time": np.array([p.time_s for p in probes]),
+            "stiffness_commanded": np.array([p.commanded for p in probes]),
+            "principal_axes": np.array([p.axes for p in probes]),
+            "stiffness_frozen": np.array([p.frozen for p in probes]),
+            "ratio_frozen": np.array([p.frozen_ratio for p in probes]),
+            "damping_ratio": np.array([p.damping_ratio for p in probes]),
+            "settling_time": np.array([p.settling_s for p in probes]),
+            "apparent_mass": np.array([p.apparent_mass_kg for p in probes]),
+            "stiffness_playing": np.array([p.playing for p in probes]),
+            "stiffness_playing_commanded": np.array([p.playing_commanded for p in probes]),
+            "ratio_playing": np.array([p.playing_ratio for p in probes]),
+            "torque_share": case.torque_share,
+            "limit_margin": case.limit_margin_rad,
+            **{f"trace_{k}": v for k, v in case.trace.items()},
+        }
+    write_simulation_result(output, attrs, cases, force)

@@ -9,6 +9,7 @@ atomically in the format the output's suffix names (``.png``, ``.svg``, ``.pdf``
 - :func:`plot_ellipsoids`: compliance ellipsoids in 3D along the trajectory, over time, or
   per trial beside the reference.
 - :func:`plot_scores`: the paper's Fig. 4 a/b box plots with significance stars.
+- :func:`plot_simulation`: a ``wiggle simulate`` result, realised against commanded.
 """
 
 from wiggle.plots.backend import (
@@ -31,6 +32,7 @@ from wiggle.plots.scores_plot import (
     plot_scores,
     significance,
 )
+from wiggle.plots.simulation_plot import plot_simulation
 
 __all__ = [
     "DEFAULT_FACTORS",
@@ -50,6 +52,7 @@ __all__ = [
     "plot_ellipsoids",
     "plot_profile",
     "plot_scores",
+    "plot_simulation",
     "require_matplotlib",
     "significance",
 ]

@@ -1,0 +1,66 @@
+"""The ``wiggle-simulation`` result file read back with h5py, and drawn by ``plot simulation``."""
+
+from __future__ import annotations
+
+import h5py
+import numpy as np
+import pytest
+
+pytest.importorskip("mujoco")
+pytest.importorskip("matplotlib")
+
+from test_simulate import constant
+
+from wiggle.errors import InputError
+from wiggle.files.simulation_result import CASE_DATASETS, read_simulation_result
+from wiggle.simulation import SimulateOptions, simulate
+
+
+@pytest.fixture(scope="module")
+def result(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("sim")
+    path = constant(tmp / "p.h5", np.diag([300.0, 600.0, 900.0]), seconds=3.0)
+    options = SimulateOptions(friction="both", probe_at_s=(0.5,))
+    r = simulate(path, options, output=tmp / "sim.h5")
+    return r, tmp / "sim.h5"
+
+
+def test_every_value_is_in_the_file_with_its_units(result):
+    r, path = result
+    with h5py.File(path, "r") as f:
+        assert f.attrs["format"] == "wiggle-simulation" and f.attrs["ok"] == r.ok
+        for case in r.cases:
+            g = f["friction_on" if case.friction else "friction_off"]
+            assert set(g) == set(CASE_DATASETS)
+            for name in g:
+                assert g[name].attrs["units"] == CASE_DATASETS[name][1]
+            p = case.probes[0]
+            np.testing.assert_array_equal(g["stiffness_frozen"][0], p.frozen)
+            np.testing.assert_array_equal(g["ratio_playing"][0], p.playing_ratio)
+            np.testing.assert_array_equal(g["trace_tau"][()], case.trace["tau"])
+    back = read_simulation_result(path)
+    assert set(back.cases) == {"friction_off", "friction_on"}
+    assert back.attrs["damping"]["damping_ratio"] == 1.0
+
+
+def test_reader_refuses_other_files(result, tmp_path):
+    _, path = result
+    with pytest.raises(InputError, match="expected wiggle-simulation"):
+        read_simulation_result(path.parent / "p.h5")
+    with h5py.File(tmp_path / "x.h5", "w") as f:
+        f.attrs["format"] = "wiggle-simulation"
+        f.attrs["format_version"] = 1
+        f.create_group("friction_off")
+    with pytest.raises(InputError, match="dataset /friction_off/probe_time: missing"):
+        read_simulation_result(tmp_path / "x.h5")
+
+
+def test_plot_simulation_writes_the_picture(result, wiggle, tmp_path):
+    _, path = result
+    res = wiggle("plot", "simulation", path, "-o", tmp_path / "s.png")
+    assert res.returncode == 0, res.stderr
+    data = (tmp_path / "s.png").read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    assert int.from_bytes(data[16:20], "big") == 1000 and int.from_bytes(data[20:24], "big") == 400
+    res = wiggle("plot", "simulation", path, "-o", tmp_path / "s.png")
+    assert res.returncode == 1 and "already exists" in res.stderr
