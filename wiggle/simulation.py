@@ -33,6 +33,7 @@ from typing import Literal
 import numpy as np
 
 from wiggle.errors import InputError
+from wiggle.export.bag_commands import is_bag, read_bag_commands
 from wiggle.export.damping import DampingModel
 from wiggle.export.pipeline import ExportOptions, prepare_export
 from wiggle.export.targets import get_target
@@ -236,7 +237,9 @@ def simulate(
         for an unusable input, model or placement (the pose the arm cannot reach, a
         trajectory inside the robot's base).
     """
-    source = input_file(source, "a profile or an export (npz, json)")
+    source = Path(source)
+    if not is_bag(source):
+        source = input_file(source, "a profile or an export (npz, json, bag)")
     if output is not None:
         output = check_output(Path(output), force, inputs=(source,))
     if picture is not None:
@@ -261,9 +264,12 @@ def simulate(
     first = _probe_times(commands, options, HOLD_MIN_S, source, check_gaps=False)
     hold = _hold_s(commands, inertia, [_index(commands, t) for t in first])
     probe_times = _probe_times(commands, options, hold, source)
+    gains = info.get("gains") or Gains(
+        rotational_stiffness_n_m_per_rad=options.rotational_stiffness
+    )
     for friction in frictions:
         run_arm = arm if not friction else load_arm(options.robot, True, options.tool_offset_m)
-        cases.append(_case(run_arm, commands, path, probe_times, hold, options, progress))
+        cases.append(_case(run_arm, commands, path, probe_times, hold, options, gains, progress))
     result = SimulationResult(
         source=source,
         output=output,
@@ -305,6 +311,8 @@ def _picture(
 
 def _commands(source: Path, options: SimulateOptions, warnings: list[str]) -> tuple[Commands, dict]:
     """The command stream of a profile (through the export pipeline) or of an export file."""
+    if is_bag(source):
+        return _bag_commands(source, options)
     fmt = sniff_format(source)
     target = get_target(options.target)
     if fmt == PROFILE_FORMAT:
@@ -393,6 +401,25 @@ def _export_commands(
     )
     damping = meta.get("damping", {}) if isinstance(meta, dict) else {}
     return commands, {"damping": damping}
+
+
+def _bag_commands(source: Path, options: SimulateOptions) -> tuple[Commands, dict]:
+    """A ROS 1 or ROS 2 bag in one of the controllers' layouts: what ``rosbag play`` sends."""
+    bag = read_bag_commands(source)
+    rate = 1.0 / float(np.median(np.diff(bag.t)))
+    target = get_target(bag.target if bag.target in _target_names() else options.target)
+    commands = Commands(
+        bag.t,
+        bag.position,
+        bag.orientation,
+        bag.stiffness,
+        bag.damping,
+        rate,
+        _filter_step(target.command_filter, options.rate_hz),
+    )
+    gains = Gains(bag.rotational_stiffness, bag.rotational_damping)
+    damping = bag.meta.get("damping", {}) if isinstance(bag.meta.get("damping"), dict) else {}
+    return commands, {"damping": damping, "gains": gains, "layout": bag.layout}
 
 
 def _target_names() -> tuple[str, ...]:
@@ -521,9 +548,9 @@ def _case(
     probe_times: tuple[float, ...],
     hold: float,
     options: SimulateOptions,
+    gains: Gains,
     progress,  # type: ignore[no-untyped-def]
 ) -> CaseResult:
-    gains = Gains(rotational_stiffness_n_m_per_rad=options.rotational_stiffness)
     force = options.probe_force_n
     dt = arm.timestep_s
     step = max(1, round(commands.rate_hz / 100.0))

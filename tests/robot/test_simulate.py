@@ -243,3 +243,38 @@ def test_without_the_extra_one_line_names_it(tmp_path):
     assert res.returncode == 1
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and 'pip install "wiggle[sim]"' in lines[0], res.stderr
+
+
+@pytest.mark.parametrize("layout, ros", [("wiggle", 2), ("wiggle", 1), ("mayr", 1), ("icube", 2)])
+def test_simulating_a_bag_equals_simulating_its_npz(tmp_path, wiggle, layout, ros):
+    """What ``rosbag play`` sends, read back through the layout's own messages, is what the
+    npz export holds (diagonal K for Mayr's per-axis layout: a diagonal profile here)."""
+    k = (
+        np.diag([250.0, 500.0, 800.0])
+        if layout == "mayr"
+        else rot_z(0.4) @ np.diag([250.0, 500.0, 800.0]) @ rot_z(0.4).T
+    )
+    path = constant(tmp_path / "p.h5", k)
+    common = ("--rate", "1000", "--orientation", "1,0,0,0")
+    bag = tmp_path / ("b.bag" if ros == 1 else "b")
+    res = wiggle("export", path, "-o", bag, "--ros", ros, "--layout", layout, *common)
+    assert res.returncode == 0, res.stderr
+    res = wiggle("export", path, "-o", tmp_path / "e.npz", *common)
+    assert res.returncode == 0, res.stderr
+    options = SimulateOptions(**FROZEN)
+    a = simulate(tmp_path / "e.npz", options).frictionless.probes[0]
+    b = simulate(bag, options).frictionless.probes[0]
+    np.testing.assert_array_equal(a.commanded, b.commanded)
+    np.testing.assert_allclose(b.frozen_ratio, a.frozen_ratio, rtol=1e-9)
+    np.testing.assert_allclose(b.frozen_ratio, 1.0, atol=0.02)
+
+
+def test_a_franka_bag_is_refused_with_the_hint(tmp_path, wiggle):
+    path = constant(tmp_path / "p.h5", 500 * np.eye(3))
+    bag = tmp_path / "f.bag"
+    res = wiggle(
+        "export", path, "-o", bag, "--ros", "1", "--layout", "franka", "--orientation", "1,0,0,0"
+    )
+    assert res.returncode == 0, res.stderr
+    res = wiggle("simulate", bag)
+    assert_one_line_error(res, "carries the pose only", "--target franka")
