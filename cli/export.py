@@ -20,6 +20,7 @@ from wiggle.export import (
 from wiggle.export.checks import format_spans
 from wiggle.export.pipeline import format_for_output
 from wiggle_cli.console import err, out, warn
+from wiggle_cli.options import comma_floats
 
 
 class Format(StrEnum):
@@ -155,14 +156,7 @@ def export(
             "--robot takes the damping's inertia from the arm: not with --mass or --inertia",
             param_hint="--robot",
         )
-    at_m = None
-    if at is not None:
-        try:
-            at_m = tuple(float(v) for v in at.split(","))
-        except ValueError:
-            at_m = ()
-        if len(at_m) != 3:
-            raise typer.BadParameter(f"expected x,y,z, got {at!r}", param_hint="--at")
+    at_m = None if at is None else comma_floats(at, "x,y,z", "--at", 3)
     if output is None and not check_only:
         raise typer.BadParameter("give -o OUTPUT (or --check-only)", param_hint="-o")
     if inertia is not None:
@@ -185,16 +179,11 @@ def export(
             raise typer.BadParameter(
                 f"--ros {ros} writes {wanted}, not --format {fmt}", param_hint="--ros"
             )
-    quaternion = None
-    if orientation is not None:
-        try:
-            quaternion = tuple(float(v) for v in orientation.split(","))
-        except ValueError:
-            quaternion = ()
-        if len(quaternion) != 4:
-            raise typer.BadParameter(
-                f"expected qx,qy,qz,qw, got {orientation!r}", param_hint="--orientation"
-            )
+    quaternion = (
+        None
+        if orientation is None
+        else comma_floats(orientation, "qx,qy,qz,qw", "--orientation", 4)
+    )
     try:
         chosen = format_for_output(output, fmt)
         options = ExportOptions(

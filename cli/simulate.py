@@ -12,19 +12,7 @@ from wiggle.export.damping import DEFAULT_MASS_KG, DampingModel
 from wiggle.export.targets import TARGETS
 from wiggle.simulation import SimulateOptions, SimulationResult, simulate
 from wiggle_cli.console import err, out, progress_bar, warn
-
-
-def _floats(text: str, count: int | None, option: str) -> tuple[float, ...]:
-    try:
-        values = tuple(float(v) for v in text.split(",") if v.strip())
-    except ValueError:
-        values = ()
-    if not values or (count is not None and len(values) != count):
-        what = f"{count} numbers" if count else "numbers"
-        raise typer.BadParameter(
-            f"expected {what} separated by commas, got {text!r}", param_hint=option
-        )
-    return values
+from wiggle_cli.options import comma_floats
 
 
 def simulate_command(
@@ -72,8 +60,10 @@ def simulate_command(
             damping=DampingModel(damping_ratio=damping_ratio, mass_kg=mass),
             robot_inertia=robot_inertia,
             clamp=clamp,
-            at_m=_floats(at, 3, "--at") if at is not None else None,  # type: ignore[arg-type]
-            probe_at_s=_floats(probe_at, None, "--probe-at") if probe_at is not None else (),
+            at_m=comma_floats(at, "x,y,z", "--at", 3) if at is not None else None,  # type: ignore[arg-type]
+            probe_at_s=comma_floats(probe_at, "T,...", "--probe-at")
+            if probe_at is not None
+            else (),
             probe_every_s=probe_every,
             probe_force_n=probe_force,
             friction=friction,  # type: ignore[arg-type]

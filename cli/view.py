@@ -7,6 +7,7 @@ from pathlib import Path
 import typer
 
 from wiggle_cli.console import out, warn
+from wiggle_cli.options import comma_floats
 
 
 def view(
@@ -17,12 +18,19 @@ def view(
     every: float | None = typer.Option(
         None, "--every", min=0.0, help="A trail of ellipsoids along the trajectory every S seconds."
     ),
+    robot: str | None = typer.Option(
+        None, "--robot", help="Draw this arm at the end-effector: panda or an MJCF file."
+    ),
+    at: str | None = typer.Option(
+        None, "--at", help="Move the scene so the trajectory starts at x,y,z (m), as simulate --at."
+    ),
     force: bool = typer.Option(False, "--force", help="Overwrite an existing recording."),
 ) -> None:
     """Scrub through sessions and profiles in 3D: the ellipsoid along the trajectory, the
     marker and force, and each trial's ellipsoid at the press over its reference."""
     from wiggle.viewer.replay import view_files
 
-    view_files(files, output, every, force, on_warning=warn)
+    at_m = None if at is None else comma_floats(at, "x,y,z", "--at", 3)
+    view_files(files, output, every, force, on_warning=warn, robot=robot, at_m=at_m)  # type: ignore[arg-type]
     if output is not None:
         out.print(f"wrote {output} (open it with: rerun {output})", highlight=False, soft_wrap=True)

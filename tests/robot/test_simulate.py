@@ -145,7 +145,7 @@ def test_simulating_an_export_equals_simulating_its_profile(tmp_path, wiggle):
 
 
 def test_runs_are_deterministic(tmp_path):
-    path = constant(tmp_path / "p.h5", np.diag([200.0, 400.0, 800.0]))
+    path = constant(tmp_path / "p.h5", np.diag([200.0, 400.0, 800.0]), seconds=1.0)
     options = SimulateOptions(friction="off", probe_at_s=(0.5,))
     a, b = simulate(path, options), simulate(path, options)
     for pa, pb in zip(a.frictionless.probes, b.frictionless.probes, strict=True):

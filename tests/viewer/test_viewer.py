@@ -260,3 +260,70 @@ def test_without_rerun_one_error_line(recorded, tmp_path):
         )
         assert_one_line_error(res, 'pip install "wiggle[viewer]"')
     assert not (tmp_path / "x.rrd").exists() and not (tmp_path / "s.h5").exists()
+
+
+@pytest.mark.skipif(
+    __import__("importlib").util.find_spec("mujoco") is None, reason="needs the sim extra"
+)
+def test_view_with_the_robot_draws_the_arm_on_the_pose(tmp_path):
+    """``view --robot panda --at``: the arm's capsules at each 3D frame are those MuJoCo's
+    forward kinematics puts there for joints whose tool point is the (moved) end-effector."""
+    from wiggle.robot.model import load_arm
+    from wiggle.viewer.replay import view_files
+
+    t = np.arange(0, 3.0, 0.01)
+    position = np.column_stack([0.05 * np.sin(t), 0.1 * t, 0.0 * t])  # recorded at the origin
+    prof = tmp_path / "p.h5"
+    write_profile_file(prof, t, position)
+    out = tmp_path / "arm.rrd"
+    view_files([prof], out, robot="panda", at_m=(0.5, 0.0, 0.35))
+    rows = read_rrd(out)
+    links = [r for r in rows["/world/robot/links"] if r[0] is not None]
+    ees = {round(r[0], 6): r[1] for r in rows["/world/ee"] if r[0] is not None}
+    assert len(links) >= 80  # 30 Hz over 3 s
+    arm = load_arm("panda")
+    tool_offset = arm.model.site_pos[arm.site][2]
+    for when, cols in links[:: max(1, len(links) // 5)]:
+        ee = np.array(ees[round(when, 6)]["Points3D:positions"][0])
+        np.testing.assert_allclose(
+            ee, position[int(round(when * 100))] + [0.5, 0.0, 0.35], atol=1e-6
+        )
+        starts = np.array(cols["Capsules3D:translations"])
+        lengths = np.array(cols["Capsules3D:lengths"])
+        quats = np.array(cols["Capsules3D:quaternions"])
+        # Link 7's capsule (the last) stands vertically above the tool, flange down: its
+        # lower end 0.03 m above link 7's origin... i.e. within 3 cm above the flange, which is
+        # the tool point plus the hand's offset straight up.
+        axis = Rotation.from_quat(quats[-1]).as_matrix()[:, 2]
+        assert abs(abs(axis[2]) - 1.0) < 1e-6
+        ends = np.array([starts[-1], starts[-1] + lengths[-1] * axis])
+        lower = ends[np.argmin(ends[:, 2])]
+        flange = ee + [0.0, 0.0, tool_offset]
+        np.testing.assert_allclose(lower[:2], ee[:2], atol=1e-4)
+        assert 0.0 < lower[2] - flange[2] < 0.03
+    assert len(np.array(links[0][1]["Capsules3D:radii"])) == int(
+        (arm.model.geom_group == 1).sum() - (arm.model.geom_type == 6).sum()
+    )
+
+
+def write_profile_file(path, t, position):
+    from wiggle.files.profile import ProfileInfo, ProfileWriter
+    from wiggle.params import Params
+
+    n = len(t)
+    params = Params()
+    info = ProfileInfo(
+        "crafted.csv", "0" * 64, 100.0, params.method.window_samples(), params.to_dict()
+    )
+    w = ProfileWriter(path, info)
+    k = np.tile(np.diag([200.0, 500.0, 900.0]), (n, 1, 1))
+    w.append(
+        t=t,
+        position=position,
+        stiffness=k,
+        axes=np.tile([0.3, 0.2, 0.1], (n, 1)),
+        rotation=np.tile([0.0, 0.0, 0.0, 1.0], (n, 1)),
+        valid=np.ones(n, dtype=bool),
+        haptic_stiffness=k / 100.0,
+    )
+    w.finish([], None)

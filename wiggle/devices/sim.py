@@ -61,7 +61,6 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from wiggle.devices.base import DeviceSample, OperatorView
 from wiggle.params import DeviceParams, MethodParams, Params
@@ -301,6 +300,8 @@ class SimulatedOperator:
         seed: int = 0,
         params: OperatorParams | None = None,
     ) -> None:
+        from scipy.spatial.transform import Rotation
+
         self.device = device
         self.params = params or OperatorParams()
         self.seed = int(seed)
@@ -708,6 +709,8 @@ def _expm(v: np.ndarray) -> np.ndarray:
 
 def _logm(r: np.ndarray) -> np.ndarray:
     """Rotation vector (3,) rad of a rotation matrix (robust near pi through scipy)."""
+    from scipy.spatial.transform import Rotation
+
     cos = (float(np.trace(r)) - 1.0) / 2.0
     if cos > 0.99:  # small angles (the common case): the skew part, exact to rounding
         s = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]]) / 2.0

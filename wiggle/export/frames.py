@@ -30,7 +30,6 @@ import itertools
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from wiggle.method.rotations import continuous_quaternions
 
@@ -88,6 +87,8 @@ class PrincipalFrames:
 
 def track_frames(stiffness: np.ndarray) -> PrincipalFrames:
     """Continuous principal frames of ``stiffness`` (N, 3, 3) SPD, N/m (module docstring)."""
+    from scipy.spatial.transform import Rotation
+
     k = np.asarray(stiffness, dtype=float)
     n = len(k)
     lam, vec = np.linalg.eigh(k)

@@ -31,7 +31,6 @@ from pathlib import Path
 from typing import Protocol
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from wiggle.errors import InputError
 from wiggle.export.checks import (
@@ -485,6 +484,8 @@ def prepare(profile: Profile, options: ExportOptions) -> Prepared:
     InputError
         for unusable parameters, no samples to export, or bounds that do not overlap.
     """
+    from scipy.spatial.transform import Rotation
+
     path = profile.path
     params = Params.from_dict(profile.info.params, origin=f"{path} (stored)", path=path)
     target = get_target(options.target)

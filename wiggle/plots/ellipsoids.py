@@ -35,7 +35,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from wiggle.errors import InputError
 from wiggle.files.profile import Profile, read_profile
@@ -137,6 +136,8 @@ def ellipsoid_mesh(
 
 def ellipsoid_at(profile: Profile, row: int) -> Ellipsoid:
     """The ellipsoid of one profile row."""
+    from scipy.spatial.transform import Rotation
+
     q = np.asarray(profile.rotation[row], dtype=float)
     frame = Rotation.from_quat(q / np.linalg.norm(q)).as_matrix()
     return Ellipsoid(

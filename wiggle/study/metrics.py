@@ -23,7 +23,6 @@ import math
 from typing import Literal
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 #: Default relative tolerance within which two reference axes count as equal (see
 #: :func:`orientation_error`).
@@ -126,6 +125,8 @@ def _axis_angle(u: np.ndarray, v: np.ndarray) -> np.ndarray:
 def _relative_quat(ref_frame: np.ndarray, com_frame: np.ndarray) -> np.ndarray:
     """(..., 4) quaternion (x, y, z, w) of R_ref^T R_com, the commanded frame seen from the
     reference's."""
+    from scipy.spatial.transform import Rotation
+
     m = np.swapaxes(ref_frame, -1, -2) @ com_frame
     shape = m.shape[:-2]
     q = Rotation.from_matrix(m.reshape(-1, 3, 3)).as_quat()

@@ -40,7 +40,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from wiggle.errors import InputError
 from wiggle.files.presets import resolve
@@ -113,6 +112,8 @@ class Reference:
     @property
     def rotation(self) -> np.ndarray:
         """(4,) the frame as a unit quaternion (x, y, z, w), w >= 0."""
+        from scipy.spatial.transform import Rotation
+
         q = Rotation.from_matrix(self.frame).as_quat()
         return q if q[3] >= 0 else -q
 
@@ -175,6 +176,8 @@ def reference_from_dict(entry: dict[str, Any], path: Path | None, where: str) ->
     InputError
         one line naming ``path``, ``where`` and the reference's id.
     """
+    from scipy.spatial.transform import Rotation
+
     entry = dict(entry)
     ref_id = entry.pop("id", None)
     if not isinstance(ref_id, str) or not ref_id.strip():

@@ -41,7 +41,6 @@ from types import MappingProxyType
 from typing import Any, Literal
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from wiggle.compute import profile_of_session
 from wiggle.errors import InputError
@@ -238,6 +237,8 @@ def score_profile(
         is not in ``references``, a trial ending before it starts or outside the profile's
         time span, a non-unit rotation quaternion at a press.
     """
+    from scipy.spatial.transform import Rotation
+
     if orientation not in ("symmetric", "paper"):
         raise ValueError(f"orientation must be 'symmetric' or 'paper', got {orientation!r}")
     path = path or profile.path

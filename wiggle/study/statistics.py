@@ -29,7 +29,6 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
-import scipy.stats
 
 #: Use the Wilcoxon test only when at least this share of the smaller level's trials pair
 #: up; otherwise the design is not a within-participant one for that factor (e.g. a factor
@@ -247,6 +246,8 @@ def wilcoxon_test(x: Sequence[float], y: Sequence[float]) -> tuple[float, float]
     (W, p) as scipy gives them (for all-zero differences scipy gives W = 0, p = 1); both
     NaN where scipy has no answer (no pairs, or a single pair with zero difference).
     """
+    import scipy.stats
+
     if len(x) == 0:
         return math.nan, math.nan
     with warnings.catch_warnings():
@@ -266,6 +267,8 @@ def mann_whitney_test(x: Sequence[float], y: Sequence[float]) -> tuple[float, fl
     -------
     (U of x, p), both NaN when a sample is empty.
     """
+    import scipy.stats
+
     if len(x) == 0 or len(y) == 0:
         return math.nan, math.nan
     res = scipy.stats.mannwhitneyu(x, y, alternative="two-sided")

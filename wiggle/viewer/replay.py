@@ -23,7 +23,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from wiggle.compute import compute_profile
 from wiggle.errors import InputError
@@ -46,9 +45,17 @@ def view_files(
     every_s: float | None = None,
     force: bool = False,
     on_warning: Callable[[str], None] | None = None,
+    robot: str | Path | None = None,
+    at_m: tuple[float, float, float] | None = None,
 ) -> None:
     """Log ``paths`` (sessions or profiles) into a recording ``sink`` (``.rrd``), or spawn the
     native viewer when ``sink`` is None.
+
+    ``robot``: an MJCF file or a shipped robot (``panda``): the arm is drawn with its tool
+    on the end-effector's pose at every 3D frame (the paper's Fig. 2), its joints from
+    inverse kinematics along the path (flange down where the profile has no orientation).
+    ``at_m``: the whole scene moved so the trajectory starts there (m, base frame), as
+    ``simulate --at`` places it.
 
     Raises
     ------
@@ -60,6 +67,11 @@ def view_files(
     rr = require_rerun()
     paths = [Path(p) for p in paths]
     loaded = [_load(p) for p in paths]  # every input read before anything is written
+    if at_m is not None:
+        for item in loaded:
+            item.offset = np.asarray(at_m, dtype=float) - item.position[0]
+            item.position = item.position + item.offset
+    arms = [_arm_path(item, robot) for item in loaded] if robot is not None else None
     rec = rr.RecordingStream("wiggle", make_default=False)
     center = np.mean(np.vstack([item.position for item in loaded]), axis=0)
     reach = max(item.reach_m for item in loaded)
@@ -81,9 +93,9 @@ def view_files(
         rec.save(tmp, default_blueprint=bp)
     try:
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        for item in loaded:
+        for k, item in enumerate(loaded):
             root = item.path.stem if len(loaded) > 1 else ""
-            _log_item(rr, rec, item, root, every_s, on_warning)
+            _log_item(rr, rec, item, root, every_s, on_warning, arms[k] if arms else None)
         rec.flush()
         rec.disconnect()
         if tmp is not None and final is not None:
@@ -106,6 +118,35 @@ class _Loaded:
         params = Params.from_dict(profile.info.params, origin=str(path), path=path)
         self.params = params
         self.reach_m = float(np.sqrt(2.0) * params.method.sigma_max_m)
+        #: Added to every position logged (``at_m``), m.
+        self.offset = np.zeros(3)
+
+
+def _frame_times(item: _Loaded) -> np.ndarray:
+    """The rows logged in 3D: at most RATE_3D_HZ per second, the last always."""
+    p = item.profile
+    step = max(1, round(p.info.rate_hz / RATE_3D_HZ)) if p.info.rate_hz > 0 else 1
+    return np.unique(np.r_[np.arange(0, len(p.t), step), len(p.t) - 1])
+
+
+def _arm_path(item: _Loaded, robot: str | Path) -> tuple[Any, dict[int, np.ndarray]]:
+    """The arm and its joints at each 3D row: inverse kinematics along the placed path."""
+    from scipy.spatial.transform import Rotation
+
+    from wiggle.robot.ik import follow
+    from wiggle.robot.model import load_arm
+
+    arm = load_arm(robot)
+    p = item.profile
+    index = _frame_times(item)
+    if p.orientation is not None:
+        rotations = Rotation.from_quat(np.asarray(p.orientation)[index]).as_matrix()
+    else:
+        rotations = np.tile(np.diag([1.0, -1.0, -1.0]), (len(index), 1, 1))  # flange down
+    path = follow(
+        arm, np.asarray(p.t)[index], item.position[index], rotations, source=str(item.path)
+    )
+    return arm, dict(zip(index.tolist(), path.q, strict=True))
 
 
 def _load(path: Path) -> _Loaded:
@@ -132,15 +173,20 @@ def _log_item(
     root: str,
     every_s: float | None,
     on_warning: Callable[[str], None] | None,
+    arm_path: tuple[Any, dict[int, np.ndarray]] | None = None,
 ) -> None:
+    from scipy.spatial.transform import Rotation
+
     p = item.profile
+    off = item.offset
+    position = np.asarray(p.position) + off
     t = np.asarray(p.t, dtype=float)
     frames = Rotation.from_quat(p.rotation).as_matrix()
     at = lambda path: scene.entity(root, path)  # noqa: E731
     if len(t) > 1:
         rec.log(
             at(scene.TRAJECTORY),
-            rr.LineStrips3D([p.position], colors=[(150, 150, 150)], radii=0.002),
+            rr.LineStrips3D([position], colors=[(150, 150, 150)], radii=0.002),
             static=True,
         )
     # Time series: every sample, one batch each.
@@ -155,15 +201,17 @@ def _log_item(
         columns[at(scene.FORCE_NORM)] = np.linalg.norm(force_base, axis=1)
     scene.send_series(rr, rec, t, columns)
     # 3D: at most RATE_3D_HZ per second of recording time.
-    step = max(1, round(p.info.rate_hz / RATE_3D_HZ)) if p.info.rate_hz > 0 else 1
-    index = np.unique(np.r_[np.arange(0, len(t), step), len(t) - 1])
-    for i in index:
+    if arm_path is not None:
+        from wiggle.robot.shapes import arm_shapes
+    for i in _frame_times(item):
         rec.set_time(scene.TIMELINE, duration=float(t[i]))
-        marker = s.samples.marker[i] if s is not None else None
+        marker = s.samples.marker[i] + off if s is not None else None
         force = force_base[i] if force_base is not None else None
         scene.log_pose(
-            rr, rec, p.position[i], marker, p.axes[i], frames[i], item.reach_m, force, root=root
+            rr, rec, position[i], marker, p.axes[i], frames[i], item.reach_m, force, root=root
         )
+        if arm_path is not None:
+            scene.log_arm(rr, rec, arm_shapes(arm_path[0], arm_path[1][int(i)]), root)
     if every_s is not None and every_s > 0:
         picks = np.searchsorted(t, np.arange(t[0], t[-1] + 1e-9, every_s))
         picks = np.unique(np.clip(picks, 0, len(t) - 1))
@@ -172,7 +220,7 @@ def _log_item(
             rr.Ellipsoids3D(
                 half_sizes=p.axes[picks],
                 quaternions=p.rotation[picks],
-                centers=p.position[picks],
+                centers=position[picks],
                 colors=[scene.COMMANDED_RGBA],
                 fill_mode="MajorWireframe",
             ),
@@ -182,7 +230,7 @@ def _log_item(
 
 
 def _log_trials(rr, rec, item: _Loaded, root: str, on_warning) -> None:
-    p = item.profile
+    p = dataclasses.replace(item.profile, position=np.asarray(item.profile.position) + item.offset)
     if not p.trials or not p.references:
         return
     refs = stored_references(p, item.path)

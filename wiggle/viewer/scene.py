@@ -13,6 +13,9 @@ Entities (base frame, REP-103, z up, metres; quaternions x, y, z, w)::
     world/reference          Ellipsoids3D   the trial's reference (wireframe, orange)
     world/force              Arrows3D       the force felt on the device, base frame,
                                             drawn at the end-effector, FORCE_SCALE m per N
+    world/robot/links        Capsules3D     the arm's links at the end-effector's pose (with a
+                                            robot model: ``--robot``)
+    world/robot/hand         Boxes3D        its hand
     status                   TextDocument   trial, live size / orientation accuracy
     events                   TextLog        trial starts and ends
     plots/principal/k1..k3   Scalars        principal stiffnesses, N/m
@@ -143,6 +146,36 @@ def log_pose(
         )
     if ahead is not None and len(ahead) > 1:
         rec.log(at(AHEAD), rr.LineStrips3D([ahead], colors=[(40, 110, 255)], radii=0.004))
+
+
+ROBOT_LINKS = "world/robot/links"
+ROBOT_HAND = "world/robot/hand"
+ROBOT_RGBA = (225, 225, 232, 255)
+HAND_RGBA = (70, 70, 78, 255)
+
+
+def log_arm(rr: ModuleType, rec: Any, shapes: Any, root: str = "") -> None:
+    """The arm's capsules and boxes (:class:`wiggle.robot.shapes.ArmShapes`) at this time."""
+    rec.log(
+        entity(root, ROBOT_LINKS),
+        rr.Capsules3D(
+            lengths=shapes.capsule_length,
+            radii=shapes.capsule_radius,
+            translations=shapes.capsule_start,
+            quaternions=shapes.capsule_quat,
+            colors=[ROBOT_RGBA],
+        ),
+    )
+    rec.log(
+        entity(root, ROBOT_HAND),
+        rr.Boxes3D(
+            centers=shapes.box_center,
+            half_sizes=shapes.box_half_size,
+            quaternions=shapes.box_quat,
+            colors=[HAND_RGBA],
+            fill_mode="solid",
+        ),
+    )
 
 
 def log_reference(
