@@ -298,7 +298,7 @@ def test_view_with_the_robot_draws_the_arm_on_the_pose(tmp_path):
         assert abs(abs(axis[2]) - 1.0) < 1e-6
         ends = np.array([starts[-1], starts[-1] + lengths[-1] * axis])
         lower = ends[np.argmin(ends[:, 2])]
-        flange = ee + [0.0, 0.0, tool_offset]
+        flange = ee + np.array([0.0, 0.0, tool_offset])
         np.testing.assert_allclose(lower[:2], ee[:2], atol=1e-4)
         assert 0.0 < lower[2] - flange[2] < 0.03
     assert len(np.array(links[0][1]["Capsules3D:radii"])) == int(
