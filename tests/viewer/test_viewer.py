@@ -286,7 +286,7 @@ def test_view_with_the_robot_draws_the_arm_on_the_pose(tmp_path):
     for when, cols in links[:: max(1, len(links) // 5)]:
         ee = np.array(ees[round(when, 6)]["Points3D:positions"][0])
         np.testing.assert_allclose(
-            ee, position[int(round(when * 100))] + [0.5, 0.0, 0.35], atol=1e-6
+            ee, position[round(when * 100)] + np.array([0.5, 0.0, 0.35]), atol=1e-6
         )
         starts = np.array(cols["Capsules3D:translations"])
         lengths = np.array(cols["Capsules3D:lengths"])
