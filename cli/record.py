@@ -65,6 +65,11 @@ def record(
         "FILE.rrd (a recording). Needs the viewer extra.",
         show_default=False,
     ),
+    robot: str | None = typer.Option(
+        None,
+        "--robot",
+        help="With --viewer: draw this arm at the end-effector (panda or an MJCF file; sim extra).",
+    ),
     prior: Path | None = typer.Option(
         None,
         "--prior",
@@ -90,6 +95,7 @@ def record(
         live_view=True,
         viewer=viewer,
         prior=prior,
+        robot=robot,
     )
     print_summary(summary)
     if summary.device_lost:
@@ -112,8 +118,13 @@ def run_record(
     live_view: bool,
     viewer: str | None = None,
     prior: Path | None = None,
+    robot: str | None = None,
 ) -> RecordSummary:
     """Shared by ``record`` and ``demo``: build everything, run the loop, return its summary."""
+    if robot is not None and viewer is None:
+        raise typer.BadParameter(
+            "the arm is drawn in the viewer: give --viewer too", param_hint="--robot"
+        )
     if realtime is False and source == "sim" and duration is None and references is None:
         # Faster than real time, a free demonstration has no end but Ctrl-C: a busy loop
         # filling the disk. Say so before anything is opened.
@@ -163,7 +174,7 @@ def run_record(
         live_viewer = None
         if viewer is not None:
             try:
-                live_viewer = open_viewer(viewer, traj, recorder.ee_m, p, force)
+                live_viewer = open_viewer(viewer, traj, recorder.ee_m, p, force, robot)
             except BaseException:
                 dev.stop()
                 raise
@@ -201,7 +212,9 @@ def run_record(
         return summary
 
 
-def open_viewer(sink: str, traj: object, ee_m: object, p: object, force: bool) -> object:
+def open_viewer(
+    sink: str, traj: object, ee_m: object, p: object, force: bool, robot: str | None = None
+) -> object:
     """The live viewer for ``--viewer``: one error line without the viewer extra."""
     import numpy as np
 
@@ -219,6 +232,7 @@ def open_viewer(sink: str, traj: object, ee_m: object, p: object, force: bool) -
         reach,
         force=force,
         on_url=lambda url: out.print(f"web viewer: {url}", highlight=False, soft_wrap=True),
+        robot=robot,
     )
 
 

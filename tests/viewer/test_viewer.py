@@ -327,3 +327,71 @@ def write_profile_file(path, t, position):
         haptic_stiffness=k / 100.0,
     )
     w.finish([], None)
+
+
+@pytest.mark.skipif(
+    __import__("importlib").util.find_spec("mujoco") is None, reason="needs the sim extra"
+)
+def test_record_viewer_with_the_robot(tmp_path):
+    """``record --viewer FILE.rrd --robot panda``: the arm follows the end-effector along the
+    trajectory, its tool on the pose (link 7 straight above it, flange down)."""
+    t = np.array([0.0, 3.0])
+    write_csv(
+        tmp_path / "traj.csv", "t,x,y,z", np.column_stack([t, [0.5, 0.5], [-0.1, 0.1], [0.4, 0.4]])
+    )
+    res = subprocess.run(
+        [
+            WIGGLE,
+            "record",
+            "-o",
+            tmp_path / "s.h5",
+            "--duration",
+            "2",
+            "--fast",
+            "--trajectory",
+            tmp_path / "traj.csv",
+            "--viewer",
+            tmp_path / "live.rrd",
+            "--robot",
+            "panda",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
+    assert res.returncode == 0, res.stderr
+    rows = read_rrd(tmp_path / "live.rrd")
+    links = [r for r in rows["/world/robot/links"] if r[0] is not None]
+    ees = {
+        round(r[0], 6): np.array(r[1]["Points3D:positions"][0])
+        for r in rows["/world/ee"]
+        if r[0] is not None
+    }
+    assert len(links) >= 30
+    for when, cols in links[:: max(1, len(links) // 4)]:
+        ee = ees[round(when, 6)]
+        starts, lengths = (
+            np.array(cols["Capsules3D:translations"]),
+            np.array(cols["Capsules3D:lengths"]),
+        )
+        axis = Rotation.from_quat(np.array(cols["Capsules3D:quaternions"])[-1]).as_matrix()[:, 2]
+        ends = np.array([starts[-1], starts[-1] + lengths[-1] * axis])
+        lower = ends[np.argmin(ends[:, 2])]
+        np.testing.assert_allclose(lower[:2], ee[:2], atol=1e-3)
+    res = subprocess.run(
+        [
+            WIGGLE,
+            "record",
+            "-o",
+            tmp_path / "t.h5",
+            "--duration",
+            "1",
+            "--fast",
+            "--robot",
+            "panda",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert res.returncode == 2 and "give --viewer too" in res.stderr

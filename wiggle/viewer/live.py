@@ -45,6 +45,8 @@ RATE_3D_HZ = 30.0
 MAX_PENDING = 20_000
 #: How much of the trajectory ahead is drawn, s.
 AHEAD_S = 3.0
+#: The arm's tool orientation in the live view: flange down (tool z along the base's -z).
+FLANGE_DOWN = np.diag([1.0, -1.0, -1.0])
 #: How long the viewer process may take to start, s.
 START_TIMEOUT_S = 60.0
 
@@ -59,6 +61,7 @@ class ViewerConfig:
     trajectory: np.ndarray | None
     center: np.ndarray
     max_distance_m: float
+    robot: str | None = None
 
 
 class LiveViewer:
@@ -73,6 +76,8 @@ class LiveViewer:
     max_distance_m : the marker distance drawn fully red, m.
     force : overwrite an existing ``.rrd``.
     on_url : called with the web viewer's URL (``"web"`` only).
+    robot : an MJCF file or a shipped robot (``panda``): the arm drawn with its tool on the
+        end-effector (flange down), posed in the viewer process, off the loop.
 
     Raises
     ------
@@ -91,8 +96,13 @@ class LiveViewer:
         max_distance_m: float,
         force: bool = False,
         on_url: Callable[[str], None] | None = None,
+        robot: str | None = None,
     ) -> None:
         require_rerun()  # fail here, in one line, not in the child
+        if robot is not None:
+            from wiggle.robot.model import load_arm
+
+            robot = str(load_arm(robot).path)  # a bad model is one line here, not in the child
         self._final: Path | None = None
         self._tmp: Path | None = None
         if sink not in ("spawn", "web"):
@@ -108,6 +118,7 @@ class LiveViewer:
             trajectory,
             np.asarray(center, dtype=float),
             max_distance_m,
+            robot,
         )
         ctx = multiprocessing.get_context("spawn")  # no fork of a process with threads
         self._conn, child = ctx.Pipe()
@@ -237,6 +248,13 @@ class _SceneWriter:
             self.rec.save(config.tmp, default_blueprint=bp)
         scene.log_static(rr, self.rec, config.trajectory)
         self._next_3d_t = -np.inf
+        self.arm = None
+        if config.robot is not None:
+            from wiggle.robot.model import load_arm
+
+            self.arm = load_arm(config.robot)
+            self._q = self.arm.ready
+            self._reached = False
 
     def _serve_web(self, bp: Any) -> None:
         grpc, web = _free_port(), _free_port()
@@ -311,6 +329,21 @@ class _SceneWriter:
             scene.log_reference(rr, rec, f.ee, f.reference_axes, f.reference_frame)
         text = scene.status_text(f.trial, f.trials_total, f.size_accuracy, f.orientation_accuracy)
         rec.log(scene.STATUS, rr.TextDocument(text, media_type="text/markdown"))
+        if self.arm is not None:
+            self._draw_arm(f.ee)
+
+    def _draw_arm(self, ee: np.ndarray) -> None:
+        """The arm with its tool on ``ee``, flange down, joints warm-started from the last
+        frame's (continuous); a pose out of reach leaves the last drawn arm."""
+        from wiggle.robot.ik import ORIENTATION_TOLERANCE_RAD, POSITION_TOLERANCE_M, solve_pose
+        from wiggle.robot.shapes import arm_shapes
+
+        iterations = 30 if self._reached else 400
+        q, err_p, err_r = solve_pose(self.arm, np.asarray(ee), FLANGE_DOWN, self._q, iterations)
+        if err_p > POSITION_TOLERANCE_M or err_r > ORIENTATION_TOLERANCE_RAD:
+            return
+        self._q, self._reached = q, True
+        scene.log_arm(self.rr, self.rec, arm_shapes(self.arm, q))
 
 
 def _free_port() -> int:
