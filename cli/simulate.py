@@ -45,6 +45,9 @@ def simulate_command(
     playing: bool = typer.Option(
         True, "--playing/--no-playing", help="Also probe while the profile plays."
     ),
+    viewer: str | None = typer.Option(
+        None, "--viewer", help="The run in Rerun: FILE.rrd or spawn (the viewer extra)."
+    ),
     picture: Path | None = typer.Option(
         None,
         "--picture",
@@ -77,7 +80,9 @@ def simulate_command(
         raise typer.BadParameter(f"expected one of {', '.join(TARGETS)}", param_hint="--target")
     with progress_bar(f"simulating {source.name}") as bar:
         task = bar.add_task(f"simulating {source.name}", total=None)
-        result = simulate(source, options, output, force, lambda *_: bar.advance(task), picture)
+        result = simulate(
+            source, options, output, force, lambda *_: bar.advance(task), picture, viewer
+        )
     print_simulation(result)
     if not result.ok:
         err.print(

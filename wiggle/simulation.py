@@ -224,12 +224,14 @@ def simulate(
     force: bool = False,
     progress=None,  # type: ignore[no-untyped-def]
     picture: str | Path | None = None,
+    viewer: str | Path | None = None,
 ) -> SimulationResult:
     """Simulate ``source`` (a profile, or an ``npz``/``json`` export) and probe the arm.
 
     ``picture``: a PNG of the arm at the first probe time, the commanded and the realised
     compliance ellipsoids at the tool and the next 3 s of the trajectory
-    (:func:`wiggle.robot.picture.render_arm`).
+    (:func:`wiggle.robot.picture.render_arm`). ``viewer``: the run in Rerun, a ``.rrd`` or
+    ``"spawn"`` (:func:`wiggle.viewer.simulation_view.view_simulation`; the viewer extra).
 
     Raises
     ------
@@ -246,6 +248,10 @@ def simulate(
         picture = check_output(Path(picture), force, inputs=(source,))
         if picture.suffix.lower() != ".png":
             raise InputError(picture, "the picture is written as PNG: give a .png name")
+    if viewer is not None and str(viewer) != "spawn":
+        viewer = check_output(Path(viewer), force, inputs=(source,))
+        if viewer.suffix != ".rrd":
+            raise InputError(viewer, "a viewer recording must end in .rrd (or use spawn)")
     warnings: list[str] = []
     commands, info = _commands(source, options, warnings)
     commands = _placed(commands, source, options, warnings)
@@ -289,6 +295,24 @@ def simulate(
     if picture is not None:
         _picture(arm, commands, path, cases[0], Path(picture), force)
         result = replace(result, picture=Path(picture))
+    if viewer is not None:
+        from wiggle.viewer.simulation_view import view_simulation
+
+        case = cases[0]
+        tr = case.trace
+        view_simulation(
+            viewer,
+            arm,
+            tr["t"],
+            tr["position"],
+            tr["commanded"],
+            tr["q"],
+            np.array([p.time_s for p in case.probes]),
+            np.array([p.commanded for p in case.probes]),
+            np.array([p.frozen for p in case.probes]),
+            options.probe_force_n,
+            force,
+        )
     return result
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import h5py
 import numpy as np
 import pytest
@@ -64,3 +66,31 @@ def test_plot_simulation_writes_the_picture(result, wiggle, tmp_path):
     assert int.from_bytes(data[16:20], "big") == 1000 and int.from_bytes(data[20:24], "big") == 400
     res = wiggle("plot", "simulation", path, "-o", tmp_path / "s.png")
     assert res.returncode == 1 and "already exists" in res.stderr
+
+
+def test_simulate_viewer_recording(tmp_path):
+    """``simulate --viewer FILE.rrd``: the arm at 30 Hz, and at each probe time the commanded
+    and realised ellipsoids at the tool (semi-axes F / k along K's axes) with the pushes."""
+    pytest.importorskip("rerun")
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "viewer"))
+    from test_viewer import read_rrd
+
+    k = np.diag([300.0, 600.0, 900.0])
+    path = constant(tmp_path / "p.h5", k, seconds=2.0)
+    r = simulate(
+        path,
+        SimulateOptions(friction="off", playing=False, probe_at_s=(1.0,)),
+        viewer=tmp_path / "run.rrd",
+    )
+    rows = read_rrd(tmp_path / "run.rrd")
+    links = [w for w, _ in rows["/world/robot/links"] if w is not None]
+    assert 0.9 * 30 * 2.0 <= len(links) <= 1.1 * 30 * 2.0 + 2
+    ((when, cols),) = [row for row in rows["/world/probe/commanded"] if row[0] is not None]
+    assert when == pytest.approx(1.0, abs=0.011)
+    half = sorted(np.array(cols["Ellipsoids3D:half_sizes"][0]))
+    np.testing.assert_allclose(half, sorted(60.0 / np.diag(k)), rtol=1e-6)
+    ((_, real),) = [row for row in rows["/world/probe/realised"] if row[0] is not None]
+    realised = sorted(60.0 / np.linalg.eigvalsh(r.frictionless.probes[0].frozen))
+    np.testing.assert_allclose(sorted(real["Ellipsoids3D:half_sizes"][0]), realised, rtol=1e-6)
