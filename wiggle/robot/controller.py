@@ -141,7 +141,7 @@ class CartesianImpedance:
         np.matmul(j, dq, out=self._tw)
         qc, qd = self._quat, quat_d
         mj.mju_mat2Quat(qc, rot)
-        if qc[0] * qd[0] + qc[1] * qd[1] + qc[2] * qd[2] + qc[3] * qd[3] < 0.0:
+        if np.dot(qc, qd) < 0.0:
             np.negative(qc, out=qc)  # the same hemisphere as the target
         mj.mju_negQuat(self._quat_inv, qc)
         mj.mju_mulQuat(self._quat_err, self._quat_inv, qd)

@@ -180,6 +180,11 @@ def execute(
     tau_peak = np.zeros(7)
     q_lo, q_hi = np.full(7, np.inf), np.full(7, np.inf)
     dofs, qadr, q_min, q_max = arm.dofs, arm.qpos, arm.limits.q_min, arm.limits.q_max
+    # The applied-force slots of the arm's dofs: a view when they are the model's first
+    # seven (no index array per tick).
+    start = int(dofs[0])
+    contiguous = bool(np.array_equal(dofs, np.arange(start, start + 7)))
+    applied = d.qfrc_applied[start : start + 7] if contiguous else None
     i = 0
     next_command = (i + 1) / rate  # when the next command sample arrives, s
     kd_cmd, x_cmd, q_cmd = kd[0], position[0], quat[0]
@@ -199,7 +204,10 @@ def execute(
             kd_cmd, x_cmd, q_cmd = kd_run, x_run, q_run
         mujoco.mj_step1(m, d)
         tau = controller.torque(x_cmd, q_cmd, kd_cmd)
-        d.qfrc_applied[dofs] = tau
+        if applied is not None:
+            np.copyto(applied, tau)
+        else:
+            d.qfrc_applied[dofs] = tau
         if push_on is not None and k >= push_on[1]:
             push_on = None
         if push_on is None and next_push < len(pushes_t) and k >= pushes_t[next_push][0]:
