@@ -27,6 +27,11 @@ settings.register_profile("repeatable", derandomize=True)
 settings.register_profile("explore", derandomize=False)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "repeatable"))
 
+# MuJoCo picks its OpenGL backend when first imported, and test modules import it before the
+# library would choose: headless, that is EGL (Mesa's software one here), as the CLI chooses.
+if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+    os.environ.setdefault("MUJOCO_GL", "egl")
+
 REPO = Path(__file__).resolve().parent.parent
 FIG3_CSV = REPO / "profiles" / "examples" / "fig3.csv"
 PRESETS = sorted((REPO / "profiles").glob("*.toml")) + sorted(

@@ -94,3 +94,32 @@ def test_simulate_viewer_recording(tmp_path):
     ((_, real),) = [row for row in rows["/world/probe/realised"] if row[0] is not None]
     realised = sorted(60.0 / np.linalg.eigvalsh(r.frictionless.probes[0].frozen))
     np.testing.assert_allclose(sorted(real["Ellipsoids3D:half_sizes"][0]), realised, rtol=1e-6)
+
+
+def test_picture_is_a_png_of_the_arm(tmp_path):
+    """``--picture``: MuJoCo's offscreen renderer (EGL without a display), written as PNG."""
+    import zlib
+
+    path = constant(tmp_path / "p.h5", np.diag([300.0, 600.0, 900.0]), seconds=1.0)
+    out = tmp_path / "arm.png"
+    r = simulate(
+        path, SimulateOptions(friction="off", playing=False, probe_at_s=(0.5,)), picture=out
+    )
+    assert r.picture == out
+    data = out.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    w, h = int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+    assert (w, h) == (960, 720)
+    idat = data.index(b"IDAT")
+    length = int.from_bytes(data[idat - 4 : idat], "big")
+    rows = np.frombuffer(zlib.decompress(data[idat + 4 : idat + 4 + length]), np.uint8)
+    pixels = rows.reshape(h, 1 + 3 * w)[:, 1:].reshape(h, w, 3)
+    assert pixels.std() > 20  # a scene, not a blank frame
+    # The arm (light grey) and the blue commanded ellipsoid are both there.
+    assert (pixels[..., 2] > pixels[..., 0] + 40).sum() > 500
+    with pytest.raises(InputError, match=r"give a \.png name"):
+        simulate(
+            path,
+            SimulateOptions(friction="off", playing=False, probe_at_s=(0.5,)),
+            picture=tmp_path / "a.jpg",
+        )
