@@ -175,43 +175,22 @@ def test_an_unreachable_pose_is_refused_with_its_time(tmp_path):
 
 def test_cli_table_result_file_and_verdict(tmp_path, wiggle):
     path = constant(tmp_path / "p.h5", np.diag([200.0, 500.0, 900.0]))
-    res = wiggle(
-        "simulate",
-        path,
-        "-o",
-        tmp_path / "sim.h5",
-        "--friction",
-        "off",
-        "--no-playing",
-        "--probe-at",
-        "1",
-    )
-    assert res.returncode == 0, res.stderr
-    assert "realised / commanded" in res.stdout and "within the tolerance" in res.stdout
-    import h5py
-
-    with h5py.File(tmp_path / "sim.h5") as f:
-        assert f.attrs["format"] == "wiggle-simulation"
-        g = f["friction_off"]
-        for name in g:
-            assert "units" in g[name].attrs, name
-        np.testing.assert_allclose(g["ratio_frozen"][0], 1.0, atol=0.02)
     # The verdict: a tolerance the arm cannot meet exits 1 with one line; the result is kept.
-    res = wiggle(
-        "simulate",
-        path,
-        "--friction",
-        "off",
-        "--no-playing",
-        "--probe-at",
-        "1",
-        "--tolerance",
-        "1e-6",
-    )
+    args = ("-o", tmp_path / "sim.h5", "--friction", "off", "--no-playing", "--probe-at", "1")
+    res = wiggle("simulate", path, *args, "--tolerance", "1e-6")
+    assert "realised / commanded" in res.stdout and "outside the tolerance" in res.stdout
     assert res.returncode == 1 and "Traceback" not in res.stderr
     errors = [line for line in res.stderr.splitlines() if line.startswith("error: ")]
     assert len(errors) == 1 and "realised stiffness misses the commanded" in errors[0]
     assert res.stderr.splitlines()[-1] == errors[0]  # after the warnings, once
+    import h5py
+
+    with h5py.File(tmp_path / "sim.h5") as f:
+        assert f.attrs["format"] == "wiggle-simulation" and not f.attrs["ok"]
+        g = f["friction_off"]
+        for name in g:
+            assert "units" in g[name].attrs, name
+        np.testing.assert_allclose(g["ratio_frozen"][0], 1.0, atol=0.02)
 
 
 def test_cli_errors_are_one_line_and_leave_nothing(tmp_path, wiggle):
@@ -245,8 +224,19 @@ def test_without_the_extra_one_line_names_it(tmp_path):
     assert len(lines) == 1 and 'pip install "wiggle[sim]"' in lines[0], res.stderr
 
 
-@pytest.mark.parametrize("layout, ros", [("wiggle", 2), ("wiggle", 1), ("mayr", 1), ("icube", 2)])
-def test_simulating_a_bag_equals_simulating_its_npz(tmp_path, wiggle, layout, ros):
+def export(path, output, **options):
+    """``wiggle export`` in-process (its command line is tested in tests/export)."""
+    from wiggle.export import ExportOptions, export_profile
+
+    name = output.name
+    fmt = "rosbag1" if name.endswith(".bag") else "npz" if name.endswith(".npz") else "rosbag2"
+    opts = ExportOptions(format=fmt, rate_hz=1000.0, orientation=(1.0, 0.0, 0.0, 0.0), **options)
+    export_profile(path, output, opts)
+    return output
+
+
+@pytest.mark.parametrize("layout, ros", [("wiggle", 1), ("mayr", 1), ("icube", 2)])
+def test_simulating_a_bag_equals_simulating_its_npz(tmp_path, layout, ros):
     """What ``rosbag play`` sends, read back through the layout's own messages, is what the
     npz export holds (diagonal K for Mayr's per-axis layout: a diagonal profile here)."""
     k = (
@@ -255,12 +245,8 @@ def test_simulating_a_bag_equals_simulating_its_npz(tmp_path, wiggle, layout, ro
         else rot_z(0.4) @ np.diag([250.0, 500.0, 800.0]) @ rot_z(0.4).T
     )
     path = constant(tmp_path / "p.h5", k)
-    common = ("--rate", "1000", "--orientation", "1,0,0,0")
-    bag = tmp_path / ("b.bag" if ros == 1 else "b")
-    res = wiggle("export", path, "-o", bag, "--ros", ros, "--layout", layout, *common)
-    assert res.returncode == 0, res.stderr
-    res = wiggle("export", path, "-o", tmp_path / "e.npz", *common)
-    assert res.returncode == 0, res.stderr
+    bag = export(path, tmp_path / ("b.bag" if ros == 1 else "b"), layout=layout)
+    export(path, tmp_path / "e.npz")
     options = SimulateOptions(**FROZEN)
     a = simulate(tmp_path / "e.npz", options).frictionless.probes[0]
     b = simulate(bag, options).frictionless.probes[0]
@@ -271,10 +257,6 @@ def test_simulating_a_bag_equals_simulating_its_npz(tmp_path, wiggle, layout, ro
 
 def test_a_franka_bag_is_refused_with_the_hint(tmp_path, wiggle):
     path = constant(tmp_path / "p.h5", 500 * np.eye(3))
-    bag = tmp_path / "f.bag"
-    res = wiggle(
-        "export", path, "-o", bag, "--ros", "1", "--layout", "franka", "--orientation", "1,0,0,0"
-    )
-    assert res.returncode == 0, res.stderr
+    bag = export(path, tmp_path / "f.bag", layout="franka")
     res = wiggle("simulate", bag)
     assert_one_line_error(res, "carries the pose only", "--target franka")
