@@ -16,7 +16,6 @@ Several files go into one recording, each under its own name
 from __future__ import annotations
 
 import dataclasses
-import os
 import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -27,7 +26,6 @@ import numpy as np
 from wiggle.compute import compute_profile
 from wiggle.errors import InputError
 from wiggle.files.h5format import sniff_format
-from wiggle.files.output import check_output, temporary_beside
 from wiggle.files.profile import FORMAT as PROFILE_FORMAT
 from wiggle.files.profile import read_profile
 from wiggle.files.session import FORMAT as SESSION_FORMAT
@@ -35,6 +33,7 @@ from wiggle.files.session import read_session
 from wiggle.params import Params
 from wiggle.study.scoring import score_profile, stored_references
 from wiggle.viewer import require_rerun, scene
+from wiggle.viewer.sink import check_sink, recording
 
 RATE_3D_HZ = 30.0
 
@@ -66,6 +65,7 @@ def view_files(
     """
     rr = require_rerun()
     paths = [Path(p) for p in paths]
+    check_sink(sink, force, inputs=paths)  # before any work
     loaded = [_load(p) for p in paths]  # every input read before anything is written
     if at_m is not None:
         for item in loaded:
@@ -76,34 +76,11 @@ def view_files(
     center = np.mean(np.vstack([item.position for item in loaded]), axis=0)
     reach = max(item.reach_m for item in loaded)
     bp = scene.blueprint(rr, center, reach)
-    tmp = final = None
-    if sink is None:
-        from wiggle.viewer import ViewerUnavailable
-
-        try:
-            rec.spawn(default_blueprint=bp)
-        except Exception as exc:
-            raise ViewerUnavailable(f"cannot start the native Rerun viewer ({exc})") from None
-    else:
-        final = Path(sink)
-        if final.suffix != ".rrd":
-            raise InputError(final, "a viewer recording must end in .rrd")
-        check_output(final, force, inputs=paths)
-        tmp = temporary_beside(final)
-        rec.save(tmp, default_blueprint=bp)
-    try:
+    with recording(rec, sink, force, inputs=paths, blueprint=bp):
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         for k, item in enumerate(loaded):
             root = item.path.stem if len(loaded) > 1 else ""
             _log_item(rr, rec, item, root, every_s, on_warning, arms[k] if arms else None)
-        rec.flush()
-        rec.disconnect()
-        if tmp is not None and final is not None:
-            os.replace(tmp, final)
-            tmp = None
-    finally:
-        if tmp is not None:
-            tmp.unlink(missing_ok=True)
 
 
 class _Loaded:

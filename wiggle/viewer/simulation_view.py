@@ -18,15 +18,13 @@ Conventions: SI units, base frame; quaternions (x, y, z, w).
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from wiggle.errors import InputError
-from wiggle.files.output import check_output, temporary_beside
-from wiggle.viewer import ViewerUnavailable, require_rerun, scene
+from wiggle.viewer import require_rerun, scene
+from wiggle.viewer.sink import recording
 
 RATE_3D_HZ = 30.0
 ARROW_M_PER_N = 0.02
@@ -61,20 +59,7 @@ def view_simulation(
 
     rr = require_rerun()
     rec = rr.RecordingStream("wiggle-simulate", make_default=False)
-    tmp = final = None
-    if str(sink) == "spawn":
-        try:
-            rec.spawn()
-        except Exception as exc:
-            raise ViewerUnavailable(f"cannot start the native Rerun viewer ({exc})") from None
-    else:
-        final = Path(sink)
-        if final.suffix != ".rrd":
-            raise InputError(final, "a viewer recording must end in .rrd (or use spawn)")
-        check_output(final, force)
-        tmp = temporary_beside(final)
-        rec.save(tmp)
-    try:
+    with recording(rec, sink, force):
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         rec.log(
             "world/tool_path",
@@ -117,11 +102,3 @@ def view_simulation(
                     colors=[(200, 40, 40)],
                 ),
             )
-        rec.flush()
-        rec.disconnect()
-        if tmp is not None and final is not None:
-            os.replace(tmp, final)
-            tmp = None
-    finally:
-        if tmp is not None:
-            tmp.unlink(missing_ok=True)
