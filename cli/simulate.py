@@ -18,7 +18,7 @@ from wiggle_cli.options import comma_floats
 def simulate_command(
     source: Path = typer.Argument(
         ...,
-        help="Profile .h5, or an export (.npz, .json) to check what the robot gets.",
+        help="Profile .h5, or an export (.npz, .json, a ROS bag): what the robot gets.",
         show_default=False,
     ),
     output: Path | None = typer.Option(None, "-o", "--output", help="Result file (.h5) to write."),
