@@ -254,19 +254,12 @@ def simulate(
             raise InputError(viewer, "a viewer recording must end in .rrd (or use spawn)")
     warnings: list[str] = []
     commands, info = _commands(source, options, warnings)
-    commands = _placed(commands, source, options, warnings)
+    commands = _placed(commands, source, None if info.get("placed") else options.at_m, warnings)
     cases: list[CaseResult] = []
     frictions = {"both": (False, True), "off": (False,), "on": (True,)}[options.friction]
     arm = load_arm(options.robot, friction=False, tool_offset_m=options.tool_offset_m)
     path = _joint_path(arm, commands, source)
     inertia = np.array([arm.translational_inertia(q) for q in path.q[:: max(1, len(path.q) // 50)]])
-    if options.robot_inertia:
-        commands = _with_robot_damping(commands, arm, path, options)
-        info["damping"] = {
-            "model": "double diagonalisation with the arm's operational-space inertia Λ(q(t))",
-            "damping_ratio": options.damping.damping_ratio,
-            "robot": str(arm.path),
-        }
     first = _probe_times(commands, options, HOLD_MIN_S, source, check_gaps=False)
     hold = _hold_s(commands, inertia, [_index(commands, t) for t in first])
     probe_times = _probe_times(commands, options, hold, source)
@@ -336,11 +329,27 @@ def _picture(
 def _commands(source: Path, options: SimulateOptions, warnings: list[str]) -> tuple[Commands, dict]:
     """The command stream of a profile (through the export pipeline) or of an export file."""
     if is_bag(source):
+        if options.robot_inertia:
+            raise InputError(
+                source,
+                "an export carries its own damping: --robot-inertia applies to a profile "
+                "(or export the profile with --robot)",
+            )
         return _bag_commands(source, options)
     fmt = sniff_format(source)
     target = get_target(options.target)
     if fmt == PROFILE_FORMAT:
         profile = read_profile(source)
+        position = np.asarray(profile.position, dtype=float)
+        if options.at_m is not None:
+            position = position - position[0] + np.asarray(options.at_m, dtype=float)
+        _refuse_inside_base(position, np.asarray(profile.t) - profile.t[0], source)
+        robot_inertia = None
+        if options.robot_inertia:
+            # The export's own rule (export --robot): D from Λ(q(t)) at every output sample.
+            from wiggle.robot.inertia import InertiaAlongPath
+
+            robot_inertia = InertiaAlongPath(load_arm(options.robot, False, options.tool_offset_m))
         try:
             export_options = ExportOptions(
                 format="npz",
@@ -349,6 +358,8 @@ def _commands(source: Path, options: SimulateOptions, warnings: list[str]) -> tu
                 target=options.target,
                 rotational_stiffness=options.rotational_stiffness,
                 clamp=options.clamp,
+                at_m=options.at_m,
+                robot_inertia=robot_inertia,
             )
         except ValueError as exc:
             raise InputError(None, str(exc)) from None
@@ -366,10 +377,17 @@ def _commands(source: Path, options: SimulateOptions, warnings: list[str]) -> tu
             rate,
             _filter_step(target.command_filter, options.rate_hz),
         )
-        return commands, {"damping": options.damping.describe()}
+        model = prepared.damping_model or options.damping
+        return commands, {"damping": model.describe(), "placed": True}
     if fmt is not None:
         raise InputError(
             source, f"is a {fmt} file; simulate takes a profile or an export (npz, json)"
+        )
+    if options.robot_inertia:
+        raise InputError(
+            source,
+            "an export carries its own damping: --robot-inertia applies to a profile "
+            "(or export the profile with --robot)",
         )
     return _export_commands(source, options, warnings)
 
@@ -460,29 +478,36 @@ def _filter_step(command_filter, tick_hz: float) -> float:  # type: ignore[no-un
 
 
 def _placed(
-    commands: Commands, source: Path, options: SimulateOptions, warnings: list[str]
+    commands: Commands,
+    source: Path,
+    at_m: tuple[float, float, float] | None,
+    warnings: list[str],
 ) -> Commands:
-    """The trajectory where the arm can work: moved to ``--at``; flange down without an
+    """The trajectory where the arm can work: moved to ``at_m``; flange down without an
     orientation; refused inside the robot's base."""
     position = commands.position
-    if options.at_m is not None:
-        position = position - position[0] + np.asarray(options.at_m, dtype=float)
+    if at_m is not None:
+        position = position - position[0] + np.asarray(at_m, dtype=float)
+    _refuse_inside_base(position, commands.t, source)
+    orientation = commands.orientation
+    if orientation.shape[1:] != (4,):
+        orientation = np.tile(np.asarray(FLANGE_DOWN), (len(commands), 1))
+        warnings.append("the profile has no end-effector orientation: simulated flange down")
+    return replace(commands, position=position, orientation=orientation)
+
+
+def _refuse_inside_base(position: np.ndarray, t: np.ndarray, source: Path) -> None:
     radial = np.linalg.norm(position[:, :2], axis=1)
     inside = (radial < BASE_RADIUS_M) & (position[:, 2] < BASE_HEIGHT_M)
     if inside.any():
         i = int(np.argmax(inside))
         raise InputError(
             source,
-            f"the trajectory is inside the robot's base at t = {commands.t[i]:.3f} s "
+            f"the trajectory is inside the robot's base at t = {t[i]:.3f} s "
             f"({position[i][0]:.3f}, {position[i][1]:.3f}, {position[i][2]:.3f}) m "
             "(a profile recorded without a trajectory sits at the origin): place it in the "
             "workspace with --at x,y,z, e.g. --at 0.5,0,0.4",
         )
-    orientation = commands.orientation
-    if orientation.shape[1:] != (4,):
-        orientation = np.tile(np.asarray(FLANGE_DOWN), (len(commands), 1))
-        warnings.append("the profile has no end-effector orientation: simulated flange down")
-    return replace(commands, position=position, orientation=orientation)
 
 
 def _joint_path(arm: Arm, commands: Commands, source: Path) -> JointPath:
@@ -493,25 +518,6 @@ def _joint_path(arm: Arm, commands: Commands, source: Path) -> JointPath:
     index = np.arange(0, len(commands), step)
     rotations = Rotation.from_quat(commands.orientation[index]).as_matrix()
     return follow(arm, commands.t[index], commands.position[index], rotations, source=str(source))
-
-
-def _with_robot_damping(
-    commands: Commands, arm: Arm, path: JointPath, options: SimulateOptions
-) -> Commands:
-    """D(t) by double diagonalisation with the arm's Λ(q(t)) (the joint path's samples,
-    held between them)."""
-    from wiggle.export.damping import damping_double_diagonalisation
-
-    step = max(1, round(commands.rate_hz / 100.0))
-    lam = np.array([arm.translational_inertia(q) for q in path.q])
-    per_sample = lam[np.minimum(np.arange(len(commands)) // step, len(lam) - 1)]
-    damping = np.empty_like(commands.damping)
-    zeta = options.damping.damping_ratio
-    for i in range(len(lam)):
-        rows = slice(i * step, min((i + 1) * step, len(commands)))
-        damping[rows] = damping_double_diagonalisation(commands.stiffness[rows], lam[i], zeta)
-    del per_sample
-    return replace(commands, damping=damping)
 
 
 def _hold_s(commands: Commands, inertia: np.ndarray, indices: list[int]) -> float:

@@ -260,3 +260,22 @@ def test_a_franka_bag_is_refused_with_the_hint(tmp_path, wiggle):
     bag = export(path, tmp_path / "f.bag", layout="franka")
     res = wiggle("simulate", bag)
     assert_one_line_error(res, "carries the pose only", "--target franka")
+
+
+def test_robot_inertia_in_simulate_is_the_export_s_rule(tmp_path):
+    """``simulate --robot-inertia`` of a profile runs exactly the D ``export --robot`` writes
+    (one implementation of the rule), and is refused for an export, which carries its own."""
+    path = constant(tmp_path / "p.h5", rot_z(0.3) @ np.diag([300.0, 600.0, 900.0]) @ rot_z(0.3).T)
+    options = SimulateOptions(**FROZEN, robot_inertia=True)
+    a = simulate(path, options)
+    from wiggle.robot.inertia import InertiaAlongPath
+    from wiggle.robot.model import load_arm
+
+    npz = tmp_path / "e.npz"
+    export(path, npz, robot_inertia=InertiaAlongPath(load_arm("panda")))
+    b = simulate(npz, SimulateOptions(**FROZEN))
+    pa, pb = a.frictionless.probes[0], b.frictionless.probes[0]
+    assert np.array_equal(pa.damping_ratio, pb.damping_ratio)
+    assert a.damping["model"].startswith("double diagonalisation with the robot")
+    with pytest.raises(InputError, match="an export carries its own damping"):
+        simulate(npz, options)
