@@ -36,22 +36,20 @@ from wiggle.errors import InputError
 from wiggle.export.bag_commands import is_bag, read_bag_commands
 from wiggle.export.damping import DampingModel
 from wiggle.export.pipeline import ExportOptions, prepare_export
-from wiggle.export.targets import get_target
+from wiggle.export.targets import TARGETS, Target, get_target
 from wiggle.files.h5format import input_file, sniff_format
-from wiggle.files.output import atomic_output, check_output
+from wiggle.files.output import check_output
 from wiggle.files.profile import FORMAT as PROFILE_FORMAT
 from wiggle.files.profile import read_profile
 from wiggle.files.simulation_result import write_simulation_result
 from wiggle.robot.controller import Gains
-from wiggle.robot.ik import JointPath, follow
+from wiggle.robot.ik import FLANGE_DOWN, JointPath, follow_trajectory
 from wiggle.robot.model import Arm, load_arm
-from wiggle.robot.probes import StepResponse, analyse_step, principal_ratios, realised_stiffness
+from wiggle.robot.probes import analyse_step, principal_ratios, realised_stiffness
 from wiggle.robot.run import Commands, Push, execute
 
 #: The controller's tick, s (the Panda's 1 kHz).
 DEFAULT_RATE_HZ = 1000.0
-#: Flange down: the tool's z axis along the base's -z, x along x (quaternion x, y, z, w).
-FLANGE_DOWN = (1.0, 0.0, 0.0, 0.0)
 #: A trajectory within this distance of the base's axis and below this height sits inside
 #: the robot (a profile recorded without a trajectory is at the origin).
 BASE_RADIUS_M, BASE_HEIGHT_M = 0.15, 0.35
@@ -248,10 +246,10 @@ def simulate(
         picture = check_output(Path(picture), force, inputs=(source,))
         if picture.suffix.lower() != ".png":
             raise InputError(picture, "the picture is written as PNG: give a .png name")
-    if viewer is not None and str(viewer) != "spawn":
-        viewer = check_output(Path(viewer), force, inputs=(source,))
-        if viewer.suffix != ".rrd":
-            raise InputError(viewer, "a viewer recording must end in .rrd (or use spawn)")
+    if viewer is not None:
+        from wiggle.viewer.sink import check_sink
+
+        check_sink(viewer, force, inputs=(source,))  # before any work
     warnings: list[str] = []
     commands, info = _commands(source, options, warnings)
     commands = _placed(commands, source, None if info.get("placed") else options.at_m, warnings)
@@ -316,14 +314,12 @@ def _picture(
 
     probe = case.probes[0]
     i = _index(commands, probe.time_s)
-    step = max(1, round(commands.rate_hz / 100.0))
     ahead = commands.position[
         i : i + round(3.0 * commands.rate_hz) : max(1, round(commands.rate_hz / 20))
     ]
-    with atomic_output(out, force) as tmp:
-        render_arm(
-            arm, path.q[min(i // step, len(path.q) - 1)], tmp, probe.commanded, probe.frozen, ahead
-        )
+    render_arm(
+        arm, _path_q(path, commands, i), out, probe.commanded, probe.frozen, ahead, force=force
+    )
 
 
 def _commands(source: Path, options: SimulateOptions, warnings: list[str]) -> tuple[Commands, dict]:
@@ -423,14 +419,7 @@ def _export_commands(
     if len(t) < 2 or np.any(np.diff(t) <= 0):
         raise InputError(source, "time must hold at least 2 strictly increasing samples", "t")
     rate = 1.0 / float(np.median(np.diff(t)))
-    target_name = (
-        (meta.get("target") or {}).get("name", options.target)
-        if isinstance(meta, dict)
-        else options.target
-    )
-    target = (
-        get_target(target_name) if target_name in _target_names() else get_target(options.target)
-    )
+    target = _sidecar_target(meta, options.target)
     orientation = arrays.get("orientation")
     commands = Commands(
         t - t[0],
@@ -449,7 +438,7 @@ def _bag_commands(source: Path, options: SimulateOptions) -> tuple[Commands, dic
     """A ROS 1 or ROS 2 bag in one of the controllers' layouts: what ``rosbag play`` sends."""
     bag = read_bag_commands(source)
     rate = 1.0 / float(np.median(np.diff(bag.t)))
-    target = get_target(bag.target if bag.target in _target_names() else options.target)
+    target = _sidecar_target(bag.meta, options.target)
     commands = Commands(
         bag.t,
         bag.position,
@@ -464,10 +453,11 @@ def _bag_commands(source: Path, options: SimulateOptions) -> tuple[Commands, dic
     return commands, {"damping": damping, "gains": gains, "layout": bag.layout}
 
 
-def _target_names() -> tuple[str, ...]:
-    from wiggle.export.targets import TARGETS
-
-    return tuple(TARGETS)
+def _sidecar_target(meta: object, fallback: str) -> Target:
+    """The controller target an export was made for (its sidecar's), else ``fallback``."""
+    entry = meta.get("target") if isinstance(meta, dict) else None
+    name = entry.get("name") if isinstance(entry, dict) else None
+    return get_target(name if name in TARGETS else fallback)
 
 
 def _filter_step(command_filter, tick_hz: float) -> float:  # type: ignore[no-untyped-def]
@@ -510,14 +500,22 @@ def _refuse_inside_base(position: np.ndarray, t: np.ndarray, source: Path) -> No
         )
 
 
+def _ik_step(commands: Commands) -> int:
+    """Command samples per joint-path sample: the path is solved at 100 Hz."""
+    return max(1, round(commands.rate_hz / 100.0))
+
+
+def _path_q(path: JointPath, commands: Commands, i: int) -> np.ndarray:
+    """The joint-path sample nearest before command sample ``i``."""
+    return path.q[min(i // _ik_step(commands), len(path.q) - 1)]
+
+
 def _joint_path(arm: Arm, commands: Commands, source: Path) -> JointPath:
     """The arm's joints along the trajectory (100 Hz), refused where it cannot reach."""
-    from scipy.spatial.transform import Rotation
-
-    step = max(1, round(commands.rate_hz / 100.0))
-    index = np.arange(0, len(commands), step)
-    rotations = Rotation.from_quat(commands.orientation[index]).as_matrix()
-    return follow(arm, commands.t[index], commands.position[index], rotations, source=str(source))
+    index = np.arange(0, len(commands), _ik_step(commands))
+    return follow_trajectory(
+        arm, commands.t[index], commands.position[index], commands.orientation[index], str(source)
+    )
 
 
 def _hold_s(commands: Commands, inertia: np.ndarray, indices: list[int]) -> float:
@@ -583,12 +581,12 @@ def _case(
 ) -> CaseResult:
     force = options.probe_force_n
     dt = arm.timestep_s
-    step = max(1, round(commands.rate_hz / 100.0))
     indices = [_index(commands, t) for t in probe_times]
     frozen = []
     for t_p, i in zip(probe_times, indices, strict=True):
-        q_p = path.q[min(i // step, len(path.q) - 1)]
-        frozen.append(_frozen_probe(arm, commands, i, q_p, hold, force, gains, t_p))
+        frozen.append(
+            _frozen_probe(arm, commands, i, _path_q(path, commands, i), hold, force, gains, t_p)
+        )
         if progress is not None:
             progress("frozen", t_p)
     duration = commands.duration_s + (2.0 * hold if options.playing else 0.0)
@@ -624,7 +622,7 @@ def _case(
             playing_cmd[p] = commands.stiffness[max(indices[p], stop - tail) : stop].mean(axis=0)
             playing_k[p] = realised_stiffness(columns[p], force)
             playing_ratio[p], _ = principal_ratios(playing_k[p], playing_cmd[p])
-    for p, (_, fz) in enumerate(frozen):
+    for p, fz in enumerate(frozen):
         probes.append(
             replace(
                 fz,
@@ -653,7 +651,7 @@ def _frozen_probe(
     force: float,
     gains: Gains,
     t_p: float,
-) -> tuple[list[StepResponse], Probe]:
+) -> Probe:
     """K, D and the pose of sample ``i`` held; pushes along x, y, z and the principal axes,
     each held ``hold`` s and released as long."""
     from scipy.spatial.transform import Rotation
@@ -693,7 +691,7 @@ def _frozen_probe(
         playing_commanded=np.full((3, 3), np.nan),
         playing_ratio=np.full(3, np.nan),
     )
-    return responses, probe
+    return probe
 
 
 def write_result(result: SimulationResult, output: Path, force: bool) -> None:

@@ -42,8 +42,8 @@ class BagCommands:
     orientation : (N, 4) (x, y, z, w).
     stiffness, damping : (N, 3, 3) N/m and N s/m.
     rotational_stiffness, rotational_damping : N m/rad and N m s/rad (of the first message).
-    layout, target : from the sidecar.
-    meta : the sidecar.
+    layout : from the sidecar.
+    meta : the sidecar (its ``target`` names the controller the bag was made for).
     """
 
     t: np.ndarray
@@ -54,7 +54,6 @@ class BagCommands:
     rotational_stiffness: float
     rotational_damping: float
     layout: str
-    target: str
     meta: dict[str, Any]
 
 
@@ -93,12 +92,7 @@ def read_bag_commands(path: Path) -> BagCommands:
         )
     topics = [t.name for t in layout.topics(bag_meta.get("namespace"))]
     messages = _messages(path, ros2, topics)
-    target = (
-        meta.get("target", {}).get("name", "generic")
-        if isinstance(meta.get("target"), dict)
-        else "generic"
-    )
-    return _decode(path, layout_name, topics, messages, target, meta)
+    return _decode(path, layout_name, topics, messages, meta)
 
 
 def _messages(path: Path, ros2: bool, topics: list[str]) -> dict[str, list[tuple[int, Any]]]:
@@ -145,7 +139,6 @@ def _decode(
     layout: str,
     topics: list[str],
     messages: dict[str, list[tuple[int, Any]]],
-    target: str,
     meta: dict[str, Any],
 ) -> BagCommands:
     frame = (
@@ -191,5 +184,5 @@ def _decode(
     if np.any(np.diff(stamps) <= 0):
         raise InputError(path, "message times are not strictly increasing", f"topic {topics[0]}")
     return BagCommands(
-        (stamps - stamps[0]) / 1e9, position, orientation, k, d, k_rot, d_rot, layout, target, meta
+        (stamps - stamps[0]) / 1e9, position, orientation, k, d, k_rot, d_rot, layout, meta
     )

@@ -30,6 +30,10 @@ FIRST_ITERATIONS, NEXT_ITERATIONS = 400, 60
 NULLSPACE_GAIN = 0.05
 #: Keep this far (rad) inside each joint limit.
 LIMIT_MARGIN_RAD = 0.02
+#: Flange down: the tool's z along the base's -z, x along x. As a quaternion (x, y, z, w)
+#: and as the rotation matrix (tool to base).
+FLANGE_DOWN = (1.0, 0.0, 0.0, 0.0)
+FLANGE_DOWN_MATRIX = np.diag([1.0, -1.0, -1.0])
 
 
 @dataclass(frozen=True)
@@ -74,6 +78,24 @@ def solve_pose(
         float(np.linalg.norm(position - x)),
         float(np.linalg.norm(rotation_error(rotation, r))),
     )
+
+
+def follow_trajectory(
+    arm: Arm,
+    t: np.ndarray,
+    position: np.ndarray,
+    orientation: np.ndarray | None,
+    source: str | None = None,
+) -> JointPath:
+    """:func:`follow` for orientations as (N, 4) quaternions (x, y, z, w); None: flange
+    down (what a profile recorded without an orientation is simulated and drawn with)."""
+    if orientation is None:
+        rotations = np.tile(FLANGE_DOWN_MATRIX, (len(t), 1, 1))
+    else:
+        from scipy.spatial.transform import Rotation
+
+        rotations = Rotation.from_quat(np.asarray(orientation, dtype=float)).as_matrix()
+    return follow(arm, t, position, rotations, source=source)
 
 
 def follow(

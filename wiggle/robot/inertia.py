@@ -15,13 +15,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from wiggle.robot.ik import follow
+from wiggle.robot.ik import follow_trajectory
 from wiggle.robot.model import Arm
 
 #: The inverse kinematics' sample rate along the trajectory, Hz.
 RATE_HZ = 100.0
-#: Flange down: tool z along the base's -z (quaternion x, y, z, w).
-FLANGE_DOWN = (1.0, 0.0, 0.0, 0.0)
 
 
 class InertiaAlongPath:
@@ -40,11 +38,7 @@ class InertiaAlongPath:
     def __call__(
         self, t: np.ndarray, position: np.ndarray, orientation: np.ndarray | None
     ) -> np.ndarray:
-        from scipy.spatial.transform import Rotation
-
         n = len(t)
-        if orientation is None:
-            orientation = np.tile(np.asarray(FLANGE_DOWN), (n, 1))
         # Every sample at most 1 / RATE_HZ apart, the last one always.
         keep = [0]
         for i in range(1, n):
@@ -53,8 +47,8 @@ class InertiaAlongPath:
         if keep[-1] != n - 1:
             keep.append(n - 1)
         index = np.array(keep)
-        rotations = Rotation.from_quat(orientation[index]).as_matrix()
-        path = follow(self.arm, t[index], position[index], rotations, source=None)
+        quats = None if orientation is None else orientation[index]
+        path = follow_trajectory(self.arm, t[index], position[index], quats)
         lam = np.array([self.arm.translational_inertia(q) for q in path.q])
         if len(index) == n:
             return lam

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from wiggle.errors import InputError
+from wiggle.files.output import atomic_output
 from wiggle.robot.engine import require_mujoco
 from wiggle.robot.model import Arm
 
@@ -42,9 +43,11 @@ def render_arm(
     realised: np.ndarray | None = None,
     path_ahead: np.ndarray | None = None,
     size: tuple[int, int] = (960, 720),
+    force: bool = False,
 ) -> Path:
     """Render the arm at ``q`` (7,) rad with the ellipsoids of ``commanded`` (and
-    ``realised``) K (3, 3) N/m at the tool and ``path_ahead`` (M, 3) m; write a PNG."""
+    ``realised``) K (3, 3) N/m at the tool and ``path_ahead`` (M, 3) m; write the PNG
+    ``output`` atomically (rendered first: a failure leaves nothing and names ``output``)."""
     mujoco = require_mujoco()
 
     width, height = size
@@ -91,7 +94,8 @@ def render_arm(
         pixels = renderer.render()
     finally:
         renderer.close()
-    _write_png(output, pixels)
+    with atomic_output(output, force) as tmp:
+        _write_png(tmp, pixels)
     return output
 
 

@@ -164,10 +164,9 @@ def execute(
         for p in pushes
     )
     windows_t = sorted((round(a0 / dt), round(b0 / dt), w) for w, (a0, b0) in enumerate(windows))
-    kept = [
-        np.full((max(0, b - a0), 3), np.nan)
-        for a0, b in ((round(a0 / dt), round(b0 / dt)) for a0, b0 in windows)
-    ]
+    kept: list[np.ndarray] = [np.empty((0, 3))] * len(windows)
+    for a0, b0, w in windows_t:
+        kept[w] = np.full((max(0, b0 - a0), 3), np.nan)
     for events, what in ((pushes_t, "pushes"), (windows_t, "windows")):
         if any(b[0] < a_[1] for a_, b in itertools.pairwise(events)):
             raise ValueError(f"{what} overlap")

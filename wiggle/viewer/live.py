@@ -45,8 +45,6 @@ RATE_3D_HZ = 30.0
 MAX_PENDING = 20_000
 #: How much of the trajectory ahead is drawn, s.
 AHEAD_S = 3.0
-#: The arm's tool orientation in the live view: flange down (tool z along the base's -z).
-FLANGE_DOWN = np.diag([1.0, -1.0, -1.0])
 #: How long the viewer process may take to start, s.
 START_TIMEOUT_S = 60.0
 
@@ -335,11 +333,18 @@ class _SceneWriter:
     def _draw_arm(self, ee: np.ndarray) -> None:
         """The arm with its tool on ``ee``, flange down, joints warm-started from the last
         frame's (continuous); a pose out of reach leaves the last drawn arm."""
-        from wiggle.robot.ik import ORIENTATION_TOLERANCE_RAD, POSITION_TOLERANCE_M, solve_pose
+        from wiggle.robot.ik import (
+            FLANGE_DOWN_MATRIX,
+            ORIENTATION_TOLERANCE_RAD,
+            POSITION_TOLERANCE_M,
+            solve_pose,
+        )
         from wiggle.robot.shapes import arm_shapes
 
         iterations = 30 if self._reached else 400
-        q, err_p, err_r = solve_pose(self.arm, np.asarray(ee), FLANGE_DOWN, self._q, iterations)
+        q, err_p, err_r = solve_pose(
+            self.arm, np.asarray(ee), FLANGE_DOWN_MATRIX, self._q, iterations
+        )
         if err_p > POSITION_TOLERANCE_M or err_r > ORIENTATION_TOLERANCE_RAD:
             return
         self._q, self._reached = q, True

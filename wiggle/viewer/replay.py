@@ -108,20 +108,15 @@ def _frame_times(item: _Loaded) -> np.ndarray:
 
 def _arm_path(item: _Loaded, robot: str | Path) -> tuple[Any, dict[int, np.ndarray]]:
     """The arm and its joints at each 3D row: inverse kinematics along the placed path."""
-    from scipy.spatial.transform import Rotation
-
-    from wiggle.robot.ik import follow
+    from wiggle.robot.ik import follow_trajectory
     from wiggle.robot.model import load_arm
 
     arm = load_arm(robot)
     p = item.profile
     index = _frame_times(item)
-    if p.orientation is not None:
-        rotations = Rotation.from_quat(np.asarray(p.orientation)[index]).as_matrix()
-    else:
-        rotations = np.tile(np.diag([1.0, -1.0, -1.0]), (len(index), 1, 1))  # flange down
-    path = follow(
-        arm, np.asarray(p.t)[index], item.position[index], rotations, source=str(item.path)
+    quats = None if p.orientation is None else np.asarray(p.orientation)[index]
+    path = follow_trajectory(
+        arm, np.asarray(p.t)[index], item.position[index], quats, source=str(item.path)
     )
     return arm, dict(zip(index.tolist(), path.q, strict=True))
 
