@@ -86,8 +86,16 @@ def export(
     at: str | None = typer.Option(
         None, "--at", help="Place the trajectory's start at x,y,z, m (base frame)."
     ),
-    target: TargetName = typer.Option(
-        TargetName.generic, "--target", help="Controller whose bounds are checked."
+    target: TargetName | None = typer.Option(
+        None,
+        "--target",
+        help="Controller whose bounds are checked \\[default: the layout's, else generic].",
+        show_default=False,
+    ),
+    diagonal_only: bool = typer.Option(
+        False,
+        "--diagonal-only",
+        help="Accept a per-axis layout or format that drops more than 5 % of K.",
     ),
     rotational_stiffness: float = typer.Option(
         DEFAULT_ROTATIONAL_STIFFNESS,
@@ -191,7 +199,8 @@ def export(
             rate_hz=rate,
             time_scale=time_scale,
             damping=model,
-            target=target.value,
+            target=None if target is None else target.value,
+            diagonal_only=diagonal_only,
             rotational_stiffness=rotational_stiffness,
             clamp=clamp,
             frame_id=frame_id,

@@ -124,7 +124,9 @@ def test_fzi_takes_diagonal_stiffness_only(tmp_path):
     res = invoke(src, "-o", tmp_path / "m.csv", "--format", "matrix", "--target", "fzi")
     assert res.exit_code == 1 and "diagonal stiffness only" in str(res.exception)
     assert not (tmp_path / "m.csv").exists()
-    res = invoke(src, "-o", tmp_path / "d.csv", "--format", "diagonal", "--target", "fzi")
+    res = invoke(
+        src, "-o", tmp_path / "d.csv", "--format", "diagonal", "--target", "fzi", "--diagonal-only"
+    )
     assert res.exit_code == 0, res.output
 
 

@@ -123,7 +123,12 @@ def test_diagonal_csv_and_lost_share(tmp_path):
     k = np.stack([r @ np.diag([200.0, 500.0, 800.0]) @ r.T] * n)
     src = write_profile(tmp_path / "rot.h5", t, k)
     out = tmp_path / "diag.csv"
-    res = invoke(src, "-o", out, "--format", "diagonal", "--mass", "3", "--damping-ratio", "0.8")
+    args = ("-o", out, "--format", "diagonal", "--mass", "3", "--damping-ratio", "0.8")
+    res = invoke(src, *args)
+    # 0.4 rad off the axes loses more than 5 % of K: refused until accepted, naming the loss
+    assert res.exit_code == 1 and not out.exists()
+    assert "--diagonal-only" in str(res.exception) and "deg off the axes" in str(res.exception)
+    res = invoke(src, *args, "--diagonal-only")
     assert res.exit_code == 0, res.output
     header, rows = read_csv(out)
     assert header == "t,x,y,z,kx,ky,kz,dx,dy,dz".split(",")
@@ -134,6 +139,9 @@ def test_diagonal_csv_and_lost_share(tmp_path):
     meta = json.loads((tmp_path / "diag.csv.meta.json").read_text())
     assert meta["diagonal"]["lost_offdiagonal_share_max"] == pytest.approx(share)
     assert meta["diagonal"]["lost_offdiagonal_share_mean"] == pytest.approx(share)
+    # the principal axes of R_z(0.4) diag(...) R_z(0.4)ᵀ: x and y turned by 0.4 rad, z not
+    assert meta["diagonal"]["principal_axis_offset_deg_max"] == pytest.approx(np.degrees(0.4))
+    assert meta["diagonal"]["accepted_with_diagonal_only"] is True
     assert f"{share * 100:.2f} %" in res.output  # printed
 
 

@@ -132,6 +132,7 @@ def test_mayr_ros2(posed, tmp_path):
         "--clamp",
         "--namespace",
         "/my_controller",
+        "--diagonal-only",
     )
     assert res.exit_code == 0, res.output
     prof = read_profile(posed)
@@ -184,7 +185,9 @@ def test_mayr_ros2(posed, tmp_path):
 
 def test_mayr_ros1_bag_file(posed, tmp_path):
     bag = tmp_path / "mayr.bag"
-    res = invoke(posed, "-o", bag, "--layout", "mayr", "--ros", "1", "--frame-id", "world")
+    res = invoke(
+        posed, "-o", bag, "--layout", "mayr", "--ros", "1", "--frame-id", "world", "--diagonal-only"
+    )
     assert res.exit_code == 0, res.output
     got, types = read_bag(bag, ros=1)
     assert (
@@ -265,19 +268,22 @@ def test_icube_in_the_end_effector_frame(posed, tmp_path):
 
 
 def test_franka_equilibrium_pose_and_what_cannot_be_streamed(posed, tmp_path):
-    bag = tmp_path / "franka"
-    res = invoke(
-        posed, "-o", bag, "--layout", "franka", "--target", "franka", "--clamp", "--rate", "1000"
-    )
+    bag = tmp_path / "franka.bag"
+    args = ("--layout", "franka", "--clamp", "--rate", "1000", "--diagonal-only")
+    res = invoke(posed, "-o", tmp_path / "franka2", *args)
+    # franka_ros2's example controller moves its target itself: no ROS 2 bag for it
+    assert res.exit_code == 2 and "periodic motion" in res.output
+    res = invoke(posed, "-o", bag, *args)
     assert res.exit_code == 0, res.output
-    got, types = read_bag(bag)
+    got, types = read_bag(bag, ros=1)
     topic = "/cartesian_impedance_example_controller/equilibrium_pose"
     assert types == {topic: "geometry_msgs/msg/PoseStamped"}
     q = np.array([quat(m.pose.orientation) for _, m in got[topic]])
     # flange down at the start, turning 0.6 rad about z: never the identity
     np.testing.assert_allclose(np.abs(q[0]), FLANGE_DOWN, atol=1e-12)
     assert np.abs(q[:, 3]).max() < 1e-9  # every pose keeps the tool pointing down
-    meta = json.loads((bag / "wiggle.meta.json").read_text())
+    meta = json.loads((tmp_path / "franka.bag.meta.json").read_text())
+    assert meta["target"]["name"] == "franka"  # implied by the layout
     stated = meta["bag"]["stiffness_not_streamed"]
     assert "cannot reach" in stated["statement"]
     assert meta["executed"]["command_filter"]["step_per_tick"] == 0.005
@@ -429,6 +435,7 @@ def test_fzi_diagonal_in_the_compliance_ref_link(posed, tmp_path):
         "--stiffness-frame",
         "ee",
         "--clamp",
+        "--diagonal-only",
     )
     assert res.exit_code == 0, res.output
     lines = (tmp_path / "f.csv").read_text().splitlines()
@@ -440,7 +447,9 @@ def test_fzi_diagonal_in_the_compliance_ref_link(posed, tmp_path):
     # in the base frame instead, the same profile gives other values
     assert (
         invoke(
-            posed, "-o", tmp_path / "b.csv", "--format", "diagonal", "--target", "fzi", "--clamp"
+            posed,
+            *("-o", tmp_path / "b.csv", "--format", "diagonal", "--target", "fzi", "--clamp"),
+            "--diagonal-only",
         ).exit_code
         == 0
     )
@@ -450,3 +459,28 @@ def test_fzi_diagonal_in_the_compliance_ref_link(posed, tmp_path):
     assert np.abs(base[:, 8:11] - rows[:, 8:11]).max() > 10.0
     meta = json.loads((tmp_path / "f.csv.meta.json").read_text())
     assert "compliance_ref_link" in meta["target"]["stiffness_frame"]
+
+
+def test_a_layout_implies_its_target_and_refuses_another(posed, tmp_path):
+    # Mayr's limits apply without --target; a contradicting one is a usage error.
+    res = invoke(posed, "--check-only", "--layout", "mayr", "--ros", "2", "--diagonal-only")
+    assert "bounds mayr" in res.output, res.output
+    res = invoke(posed, "--check-only", "--layout", "mayr", "--ros", "2", "--target", "generic")
+    assert res.exit_code == 2 and "contradicts" in " ".join(res.output.split()), res.output
+    assert not list(tmp_path.iterdir())
+
+
+def test_a_per_axis_layout_refuses_what_the_diagonal_loses(posed, tmp_path):
+    bag = tmp_path / "mayr"
+    res = invoke(posed, "-o", bag, "--layout", "mayr", "--clamp")
+    assert res.exit_code == 1 and not bag.exists()
+    message = str(res.exception)
+    assert "the diagonal drops up to" in message and "--layout icube" in message
+    res = invoke(posed, "-o", bag, "--layout", "mayr", "--clamp", "--diagonal-only")
+    assert res.exit_code == 0, res.output
+    meta = json.loads((bag / "wiggle.meta.json").read_text())
+    # The soft axis is the wiggle's own direction (1, 1, 0.3): its nearest base axis, x or y,
+    # lies arccos(1 / sqrt(2.09)) = 46.2 deg from it.
+    expected = np.degrees(np.arccos(1.0 / np.sqrt(2.09)))
+    assert abs(meta["bag"]["principal_axis_offset_deg_max"] - expected) < 3.0
+    assert meta["bag"]["accepted_with_diagonal_only"] is True

@@ -49,7 +49,7 @@ Conventions: SI units; quaternions (x, y, z, w); matrices row-major.
 from __future__ import annotations
 
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -76,6 +76,8 @@ class Layout:
     diagonal : the controller takes per-axis stiffness only (the rest of K is lost).
     streams_stiffness : whether the stiffness reaches the controller through the bag.
     sources : where the interface comes from.
+    target : the ``--target`` whose bounds this controller has (None: any).
+    ros_refusal : per ROS version the controller is not driven on, why (one line).
     """
 
     name: str
@@ -85,6 +87,8 @@ class Layout:
     diagonal: bool
     streams_stiffness: bool
     sources: tuple[str, ...]
+    target: str | None = None
+    ros_refusal: dict[int, str] = field(default_factory=dict)
 
     def topics(self, namespace: str | None = None) -> tuple[BagTopic, ...]:
         """The topics in the bag, in the order :func:`layout_messages` refers to them."""
@@ -126,6 +130,7 @@ LAYOUTS: dict[str, Layout] = {
             "src/cartesian_impedance_controller_ros.cpp l.77-88 (topics), l.318-368 (callbacks)",
             "master b2a6137 src/cartesian_impedance_controller_ros.cpp l.160-178 (ROS 2 topics)",
         ),
+        target="mayr",
     ),
     "icube": Layout(
         "icube",
@@ -140,12 +145,13 @@ LAYOUTS: dict[str, Layout] = {
             "cartesian_control_msgs/msg/CompliantFrameTrajectory.msg, CartesianTrajectoryPoint.msg, "
             "CartesianCompliance.msg; src/utils.cpp l.46-67 (36 values, row-major)",
         ),
+        target="icube",
     ),
     "franka": Layout(
         "franka",
         "franka_ros / franka_ros2 cartesian_impedance_example_controller: equilibrium pose only",
         "/cartesian_impedance_example_controller",
-        (1, 2),
+        (1,),
         diagonal=True,
         streams_stiffness=False,
         sources=(
@@ -157,6 +163,12 @@ LAYOUTS: dict[str, Layout] = {
             "cartesian_impedance_example_controller.cpp l.112-121 (~/equilibrium_pose, "
             "~/set_cartesian_stiffness)",
         ),
+        target="franka",
+        ros_refusal={
+            2: "franka_ros2's cartesian_impedance_example_controller overwrites its target "
+            "position every tick with its own periodic motion (update()), so a bag would move "
+            "only the orientation, unsafely: use --ros 1 (franka_ros) or --layout mayr",
+        },
     ),
 }
 

@@ -90,6 +90,13 @@ FRAME_FORMATS = ("principal", "json", "npz")
 DEFAULT_ROTATIONAL_STIFFNESS = 10.0
 #: A stiffness counts as diagonal when its off-diagonal share is at most this.
 DIAGONAL_RTOL = 1e-9
+#: A per-axis projection (a diagonal format or layout) is refused when it drops more than this
+#: share of K, ``‖K − diag K‖_F / ‖K‖_F``, unless ``diagonal_only`` accepts it. 5 % is a
+#: principal frame about 3° off the axes for a 1:10 ellipsoid (a 45° one loses 63 %).
+DIAGONAL_LOSS_TOLERANCE = 0.05
+#: Principal axes whose eigenvalues lie closer than this (relative) have no direction of
+#: their own: their offset from the base axes is not counted.
+DISTINCT_EIGENVALUE_RTOL = 0.05
 #: Warn when the per-axis projection of D drops more than this share of it (an inertia that
 #: couples the axes); below it the loss is rounding of near-degenerate frames.
 DAMPING_OFFAXIS_WARN = 1e-6
@@ -140,7 +147,9 @@ class ExportOptions:
     rate_hz : output rate in Hz (scaled time), or None to keep the source samples.
     time_scale : F, ``t' = F t`` (F > 1 replays slower).
     damping : the damping model (ζ, mass or inertia).
-    target : a key of :data:`~wiggle.export.targets.TARGETS`.
+    target : a key of :data:`~wiggle.export.targets.TARGETS`; None: the layout's controller
+        (``mayr``, ``icube``, ``franka``), else ``generic``. A target that contradicts the
+        layout is refused (its bounds would not be the ones checked).
     rotational_stiffness : k_rot of the bag's 6x6 matrices, N·m/rad.
     clamp : clamp and rate-limit instead of refusing.
     frame_id : the frame the data are expressed in (sidecar; bag ``header.frame_id``).
@@ -153,6 +162,8 @@ class ExportOptions:
         ``"0"`` (the profile's own times, from the epoch: for tests, not for robots).
     stiffness_frame : ``"base"``, or ``"ee"``: K and D written in the end-effector frame.
     filter_time_constant_s : override the target's command filter (0: none), s.
+    diagonal_only : accept a per-axis projection of K (a diagonal format or layout) that
+        drops more than :data:`DIAGONAL_LOSS_TOLERANCE` of it; the loss is recorded.
     at_m : place the trajectory: its first point moves here, m (base frame), the rest with it.
     robot_inertia : the robot's translational inertia along the trajectory, called on the
         output samples as ``robot_inertia(t, position, orientation) -> (N, 3, 3)`` kg
@@ -169,7 +180,7 @@ class ExportOptions:
     rate_hz: float | None = None
     time_scale: float = 1.0
     damping: DampingModel = field(default_factory=DampingModel)
-    target: str = "generic"
+    target: str | None = None
     rotational_stiffness: float = DEFAULT_ROTATIONAL_STIFFNESS
     clamp: bool = False
     frame_id: str = "base"
@@ -182,10 +193,22 @@ class ExportOptions:
     filter_time_constant_s: float | None = None
     at_m: tuple[float, float, float] | None = None
     robot_inertia: RobotInertia | None = field(default=None, compare=False)
+    diagonal_only: bool = False
 
     def __post_init__(self) -> None:
         if self.format not in FORMATS:
             raise ValueError(f"--format: expected one of {', '.join(FORMATS)}, got {self.format!r}")
+        from wiggle.export.layouts import LAYOUTS
+
+        implied = LAYOUTS[self.layout].target if self.layout in LAYOUTS else None
+        if self.target is None:
+            object.__setattr__(self, "target", implied or "generic")
+        elif implied is not None and self.target != implied:
+            raise ValueError(
+                f"--target: --layout {self.layout} sends to the {implied} controller, whose "
+                f"bounds are the ones to check; --target {self.target} contradicts it "
+                "(leave --target out)"
+            )
         if self.target not in TARGETS:
             raise ValueError(f"--target: expected one of {', '.join(TARGETS)}, got {self.target!r}")
         for name, value, lo, hi in (
@@ -212,8 +235,6 @@ class ExportOptions:
             if abs(norm - 1.0) > 1e-6:
                 raise ValueError(f"--orientation: a unit quaternion is needed, norm is {norm:.6g}")
             object.__setattr__(self, "orientation", tuple(float(v) for v in q / norm))
-        from wiggle.export.layouts import LAYOUTS
-
         if self.layout not in LAYOUTS:
             raise ValueError(f"--layout: expected one of {', '.join(LAYOUTS)}, got {self.layout!r}")
         layout = LAYOUTS[self.layout]
@@ -222,7 +243,10 @@ class ExportOptions:
         ros = 1 if self.format == "rosbag1" else 2
         if self.format in BAG_FORMATS and ros not in layout.ros:
             raise ValueError(
-                f"--ros: {layout.description} exists for ROS {' and '.join(map(str, layout.ros))} only"
+                f"--ros: {layout.ros_refusal.get(ros)}"
+                if ros in layout.ros_refusal
+                else f"--ros: {layout.description} exists for ROS "
+                f"{' and '.join(map(str, layout.ros))} only"
             )
         if self.namespace is not None and not self.namespace.startswith("/"):
             raise ValueError(f"--namespace: must start with '/', got {self.namespace!r}")
@@ -327,6 +351,8 @@ class Prepared:
     report : the checks on what will be written.
     clamp : what ``clamp`` changed (None without ``clamp``).
     offdiag_share : (N,) ``‖K − diag K‖_F / ‖K‖_F`` of the stiffness before projection.
+    axis_offset_deg : (N,) the largest angle between K's principal axes and the axes of the
+        stiffness frame, before projection, degrees (:func:`principal_axis_offset_deg`).
     damping_offaxis_share : max share of D lost by the per-axis projection (None: none made).
     source_rate_hz, output_rate_hz : Hz (output: nominal, ``rate_hz`` or source / F).
     target : the controller target.
@@ -347,6 +373,7 @@ class Prepared:
     report: CheckReport
     clamp: ClampReport | None
     offdiag_share: np.ndarray
+    axis_offset_deg: np.ndarray
     damping_offaxis_share: float | None
     source_rate_hz: float
     output_rate_hz: float
@@ -381,6 +408,24 @@ def offdiagonal_share(k: np.ndarray) -> np.ndarray:
     )
 
 
+def principal_axis_offset_deg(k: np.ndarray) -> np.ndarray:
+    """Per (N, 3, 3) matrix, the largest angle between a principal axis of K and the base
+    axis nearest it, degrees (N,): what a per-axis controller turns the ellipsoid by.
+
+    Only axes with an eigenvalue of their own count (relative gap above
+    :data:`DISTINCT_EIGENVALUE_RTOL` to both neighbours): within a near-degenerate pair any
+    direction is a principal one, and the angle means nothing (an isotropic K gives 0).
+    """
+    lam, v = np.linalg.eigh(k)
+    scale = np.maximum(np.abs(lam).max(axis=1, keepdims=True), 1e-300)
+    gap = np.diff(lam, axis=1) / scale  # (N, 2)
+    big = np.full((len(k), 1), np.inf)
+    distinct = np.minimum(np.hstack([big, gap]), np.hstack([gap, big])) > DISTINCT_EIGENVALUE_RTOL
+    cosine = np.clip(np.abs(v).max(axis=1), 0.0, 1.0)  # (N, 3): per axis, nearest base axis
+    angle = np.degrees(np.arccos(cosine))
+    return np.where(distinct, angle, 0.0).max(axis=1)
+
+
 def _diagonal_part(a: np.ndarray) -> np.ndarray:
     out = np.zeros_like(a)
     idx = np.arange(3)
@@ -404,7 +449,12 @@ def stiffness_bounds(params: Params, target: Target) -> tuple[Bound, ...]:
 
 
 def _option_checks(
-    options: ExportOptions, target: Target, offdiag: np.ndarray, t: np.ndarray, k: np.ndarray
+    options: ExportOptions,
+    target: Target,
+    offdiag: np.ndarray,
+    t: np.ndarray,
+    k: np.ndarray,
+    k_framed: np.ndarray,
 ) -> list[Check]:
     checks = []
     z = options.damping.damping_ratio
@@ -438,6 +488,25 @@ def _option_checks(
                 f"off-diagonal share up to {offdiag.max(initial=0.0):.3g}"
                 + (" (export --format diagonal)" if bad.any() else ""),
                 sample_spans(t, bad),
+            )
+        )
+    if options.diagonal:
+        lost = offdiag > DIAGONAL_LOSS_TOLERANCE
+        worst = int(np.argmax(offdiag)) if len(offdiag) else 0
+        angle = float(principal_axis_offset_deg(k_framed[worst : worst + 1])[0]) if len(k) else 0.0
+        way_out = (
+            "accepted with --diagonal-only"
+            if options.diagonal_only
+            else "give --diagonal-only to accept it, or a layout that takes the full matrix "
+            "(--layout icube, --layout wiggle)"
+        )
+        checks.append(
+            Check(
+                f"per-axis stiffness loses at most {DIAGONAL_LOSS_TOLERANCE:.0%} of K",
+                options.diagonal_only or not lost.any(),
+                f"the diagonal drops up to {offdiag.max(initial=0.0):.1%} of K (principal axes "
+                f"{angle:.1f} deg off the axes there)" + (f": {way_out}" if lost.any() else ""),
+                sample_spans(t, lost),
             )
         )
     if options.ros is not None and options.layout == "mayr":
@@ -635,7 +704,7 @@ def prepare(profile: Profile, options: ExportOptions) -> Prepared:
         structural_ok = checks[-1].ok
     eig = np.linalg.eigvalsh(k)
     checks.extend(bound_check(out.t, eig, b) for b in bounds)
-    checks.extend(_option_checks(options, target, offdiag, out.t, k))
+    checks.extend(_option_checks(options, target, offdiag, out.t, k, k_framed))
     stability = None
     executed = None
     command_filter = target.command_filter
@@ -687,6 +756,7 @@ def prepare(profile: Profile, options: ExportOptions) -> Prepared:
         report=report,
         clamp=clamp_report,
         offdiag_share=offdiag,
+        axis_offset_deg=principal_axis_offset_deg(k_framed),
         damping_offaxis_share=offaxis,
         source_rate_hz=source_rate,
         output_rate_hz=float(output_rate),
@@ -747,5 +817,6 @@ __all__ = [
     "offdiagonal_share",
     "prepare",
     "prepare_export",
+    "principal_axis_offset_deg",
     "stiffness_bounds",
 ]

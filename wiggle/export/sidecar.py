@@ -135,6 +135,8 @@ def build_sidecar(
         meta["diagonal"] = {
             "lost_offdiagonal_share_max": float(share.max()),
             "lost_offdiagonal_share_mean": float(share.mean()),
+            "principal_axis_offset_deg_max": float(prepared.axis_offset_deg.max(initial=0.0)),
+            "accepted_with_diagonal_only": o.diagonal_only,
             "measure": "||K - diag K||_F / ||K||_F per sample",
             "damping": "diag of D computed from diag K",
         }
@@ -199,6 +201,8 @@ def _bag_block(prepared: Prepared) -> dict[str, Any]:
             "is lost (lost_offdiagonal_share_max below)"
         )
         block["lost_offdiagonal_share_max"] = float(prepared.offdiag_share.max())
+        block["principal_axis_offset_deg_max"] = float(prepared.axis_offset_deg.max(initial=0.0))
+        block["accepted_with_diagonal_only"] = o.diagonal_only
     s = prepared.samples
     if o.layout == "mayr":
         f = damping_factors(s.stiffness, prepared.damping)
