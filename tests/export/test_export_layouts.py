@@ -10,6 +10,9 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+import os
+import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -484,3 +487,138 @@ def test_a_per_axis_layout_refuses_what_the_diagonal_loses(posed, tmp_path):
     expected = np.degrees(np.arccos(1.0 / np.sqrt(2.09)))
     assert abs(meta["bag"]["principal_axis_offset_deg_max"] - expected) < 3.0
     assert meta["bag"]["accepted_with_diagonal_only"] is True
+
+
+#: Real ROS 1 (Debian's ros-core, python3-rosbag, python3-rostopic), where installed.
+ROS1 = bool(
+    shutil.which("rosbag") and shutil.which("roscore") and Path("/usr/bin/python3").exists()
+)
+
+#: A rospy subscriber (system Python): every message on the given topics as a JSON line.
+SUBSCRIBER = r"""
+import json, sys, rospy
+from geometry_msgs.msg import PoseStamped, WrenchStamped, Wrench
+out, n = open(sys.argv[1], "w"), int(sys.argv[2])
+got = [0]
+def keep(topic):
+    def cb(m):
+        if isinstance(m, PoseStamped):
+            p, o = m.pose.position, m.pose.orientation
+            row = [m.header.stamp.to_nsec(), p.x, p.y, p.z, o.x, o.y, o.z, o.w]
+        else:
+            w = m.wrench if isinstance(m, WrenchStamped) else m
+            row = [w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z]
+        out.write(json.dumps([topic, row]) + "\n"); out.flush()
+        got[0] += 1
+        if got[0] >= n:
+            rospy.signal_shutdown("all arrived")
+    return cb
+rospy.init_node("wiggle_test_subscriber")
+ns = "/cartesian_impedance_controller/"
+for leaf, kind in (("reference_pose", PoseStamped), ("set_cartesian_stiffness", WrenchStamped),
+                   ("set_damping_factors", Wrench)):
+    rospy.Subscriber(ns + leaf, kind, keep(ns + leaf), queue_size=100000)
+print("ready", flush=True)
+rospy.spin()
+"""
+
+
+@pytest.mark.skipif(
+    not ROS1, reason="ROS 1 is not installed (apt-get install ros-core python3-rosbag)"
+)
+def test_real_ros1_finds_nothing_to_migrate_and_plays_every_message(posed, tmp_path):
+    import socket
+    import subprocess
+    import time
+
+    bags = {
+        "mayr": ("--layout", "mayr", "--diagonal-only", "--frame-id", "world"),
+        "wiggle": ("--layout", "wiggle", "--rate", "50"),
+        "franka": ("--layout", "franka", "--clamp", "--diagonal-only", "--rate", "50"),
+    }
+    for name, args in bags.items():
+        res = invoke(posed, "-o", tmp_path / f"{name}.bag", *args, "--start-time", "2026-12-21T12:00:00")
+        assert res.exit_code == 0, res.output
+        check = subprocess.run(
+            ["rosbag", "check", str(tmp_path / f"{name}.bag")],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert "does not need any migrations" in check.stdout, (name, check.stdout, check.stderr)
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    env = {
+        **os.environ,
+        "ROS_MASTER_URI": f"http://127.0.0.1:{port}",
+        "ROS_HOSTNAME": "127.0.0.1",
+        "ROS_HOME": str(tmp_path / "ros"),
+    }
+    expected, _ = read_bag(tmp_path / "mayr.bag", ros=1)
+    n = sum(len(v) for v in expected.values())
+    core = subprocess.Popen(
+        ["roscore", "-p", str(port)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    sub = None
+    try:
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=1).close()
+                break
+            except OSError:
+                assert time.monotonic() < deadline, "roscore did not start"
+                time.sleep(0.2)
+        (tmp_path / "sub.py").write_text(SUBSCRIBER)
+        sub = subprocess.Popen(
+            ["/usr/bin/python3", str(tmp_path / "sub.py"), str(tmp_path / "got.jsonl"), str(n)],
+            env=env,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        assert sub.stdout.readline().strip() == "ready"
+        subprocess.run(
+            ["rosbag", "play", "--quiet", "-d", "2", str(tmp_path / "mayr.bag")],
+            env=env,
+            check=True,
+            timeout=120,
+            capture_output=True,
+        )
+        sub.wait(timeout=30)
+    finally:
+        for p in (sub, core):
+            if p is not None and p.poll() is None:
+                p.send_signal(2)
+                try:
+                    p.wait(timeout=20)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+    rows: dict[str, list] = {}
+    for line in (tmp_path / "got.jsonl").read_text().splitlines():
+        topic, row = json.loads(line)
+        rows.setdefault(topic, []).append(row)
+    assert {t: len(r) for t, r in rows.items()} == {t: len(v) for t, v in expected.items()}
+    ns = "/cartesian_impedance_controller/"
+    poses = np.array(rows[ns + "reference_pose"])
+    sent = expected[ns + "reference_pose"]
+    np.testing.assert_array_equal(
+        poses[:, 0], [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in sent]
+    )
+    np.testing.assert_array_equal(
+        poses[:, 1:4], [[m.pose.position.x, m.pose.position.y, m.pose.position.z] for _, m in sent]
+    )
+    stiff = np.array(rows[ns + "set_cartesian_stiffness"])
+    np.testing.assert_array_equal(
+        stiff[:, :3],
+        [
+            [m.wrench.force.x, m.wrench.force.y, m.wrench.force.z]
+            for _, m in expected[ns + "set_cartesian_stiffness"]
+        ],
+    )
+    # and the stiffness that arrived is the profile's diagonal (no resampling at the source rate)
+    prof = read_profile(posed)
+    np.testing.assert_allclose(
+        stiff[:, :3], np.diagonal(prof.stiffness, axis1=1, axis2=2), rtol=1e-12
+    )

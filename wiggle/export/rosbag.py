@@ -222,8 +222,21 @@ def _write(
 
         writer = Writer(path)
     with writer as w:
-        conns = [w.add_connection(t.name, t.msgtype, typestore=factory.store) for t in topics]
+        conns = [_connection(w, t, factory) for t in topics]
         for k, ns, msg in messages:
             if ns < 0:
                 raise InputError(path, f"bag time stamps must be >= 0, got {ns} ns")
             w.write(conns[k], ns, factory.serialize(msg, topics[k].msgtype))
+
+
+def _connection(writer: Any, topic: BagTopic, factory: MessageFactory) -> Any:
+    """A bag connection; ROS 1's with the definition genmsg writes (what ``rosbag check``
+    compares), its md5 from the type store."""
+    if factory.ros == 2:
+        return writer.add_connection(topic.name, topic.msgtype, typestore=factory.store)
+    from wiggle.export.ros1_definitions import full_text
+
+    _, md5 = factory.store.generate_msgdef(topic.msgtype)
+    return writer.add_connection(
+        topic.name, topic.msgtype, msgdef=full_text(topic.msgtype), md5sum=md5
+    )
