@@ -537,7 +537,9 @@ def test_real_ros1_finds_nothing_to_migrate_and_plays_every_message(posed, tmp_p
         "franka": ("--layout", "franka", "--clamp", "--diagonal-only", "--rate", "50"),
     }
     for name, args in bags.items():
-        res = invoke(posed, "-o", tmp_path / f"{name}.bag", *args, "--start-time", "2026-12-21T12:00:00")
+        res = invoke(
+            posed, "-o", tmp_path / f"{name}.bag", *args, "--start-time", "2026-12-21T12:00:00"
+        )
         assert res.exit_code == 0, res.output
         check = subprocess.run(
             ["rosbag", "check", str(tmp_path / f"{name}.bag")],
