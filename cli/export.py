@@ -111,10 +111,12 @@ def export(
     valid_only: bool = typer.Option(
         False, "--valid-only", help="Drop warm-up samples (default: keep them, K = K_max I)."
     ),
-    frame_id: str = typer.Option(
-        "base",
+    frame_id: str | None = typer.Option(
+        None,
         "--frame-id",
-        help="Frame the data are expressed in: header.frame_id of bags (mayr: its root link).",
+        help="Frame the data are expressed in: header.frame_id of bags "
+        "\\[default: base; the layout's for bags].",
+        show_default=False,
     ),
     orientation: str | None = typer.Option(
         None,

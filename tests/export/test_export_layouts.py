@@ -194,9 +194,10 @@ def test_mayr_ros1_bag_file(posed, tmp_path):
     assert res.exit_code == 0, res.output
     got, types = read_bag(bag, ros=1)
     assert (
-        types["/cartesian_impedance_controller/reference_pose"] == "geometry_msgs/msg/PoseStamped"
+        types["/CartesianImpedance_trajectory_controller/reference_pose"]
+        == "geometry_msgs/msg/PoseStamped"
     )
-    poses = got["/cartesian_impedance_controller/reference_pose"]
+    poses = got["/CartesianImpedance_trajectory_controller/reference_pose"]
     assert [m.header.seq for _, m in poses] == list(range(len(poses)))
     prof = read_profile(posed)
     np.testing.assert_array_equal(
@@ -226,7 +227,7 @@ def test_icube_full_matrices(posed, tmp_path):
     assert res.exit_code == 0, res.output
     prof = read_profile(posed)
     got, types = read_bag(bag)
-    topic = "/cartesian_vic_controller/reference_compliant_frame_trajectory"
+    topic = "/cartesian_impedance_controller/reference_compliant_frame_trajectory"
     assert types == {topic: "cartesian_control_msgs/msg/CompliantFrameTrajectory"}
     msgs = got[topic]
     assert len(msgs) == len(prof.t)
@@ -240,7 +241,13 @@ def test_icube_full_matrices(posed, tmp_path):
             point.pose.position.z,
         ] == prof.position[i].tolist()
         assert quat(point.pose.orientation).tolist() == prof.orientation[i].tolist()
-        assert point.velocity.linear.x == 0.0 and point.wrench.force.z == 0.0
+        # the reference moves 0.02 m/s along x and turns 0.6 rad about z in 3.99 s: its twist,
+        # which the controller's damping compares with the robot's
+        v, w = point.velocity.linear, point.velocity.angular
+        np.testing.assert_allclose([v.x, v.y, v.z], [0.02, 0.0, 0.0], atol=1e-9)
+        np.testing.assert_allclose([w.x, w.y, w.z], [0.0, 0.0, 0.6 / 3.99], atol=1e-6)
+        a = point.acceleration
+        assert max(abs(a.linear.x), abs(a.angular.z)) < 1e-6 and point.wrench.force.z == 0.0
         k6 = comp.stiffness.data.reshape(6, 6)
         d6 = comp.damping.data.reshape(6, 6)
         m6 = comp.inertia.data.reshape(6, 6)
@@ -514,7 +521,7 @@ def keep(topic):
             rospy.signal_shutdown("all arrived")
     return cb
 rospy.init_node("wiggle_test_subscriber")
-ns = "/cartesian_impedance_controller/"
+ns = "/CartesianImpedance_trajectory_controller/"
 for leaf, kind in (("reference_pose", PoseStamped), ("set_cartesian_stiffness", WrenchStamped),
                    ("set_damping_factors", Wrench)):
     rospy.Subscriber(ns + leaf, kind, keep(ns + leaf), queue_size=100000)
@@ -602,7 +609,7 @@ def test_real_ros1_finds_nothing_to_migrate_and_plays_every_message(posed, tmp_p
         topic, row = json.loads(line)
         rows.setdefault(topic, []).append(row)
     assert {t: len(r) for t, r in rows.items()} == {t: len(v) for t, v in expected.items()}
-    ns = "/cartesian_impedance_controller/"
+    ns = "/CartesianImpedance_trajectory_controller/"
     poses = np.array(rows[ns + "reference_pose"])
     sent = expected[ns + "reference_pose"]
     np.testing.assert_array_equal(
@@ -624,3 +631,29 @@ def test_real_ros1_finds_nothing_to_migrate_and_plays_every_message(posed, tmp_p
     np.testing.assert_allclose(
         stiff[:, :3], np.diagonal(prof.stiffness, axis1=1, axis2=2), rtol=1e-12
     )
+
+
+def test_each_layout_defaults_to_what_its_example_configuration_accepts(posed, tmp_path):
+    cases = {
+        # Mayr ROS 1 takes an empty frame as its root; ROS 2 transforms others with TF, and
+        # its example robot's root is world; ICube's examples have the base iiwa_base.
+        ("mayr", "1"): ("/CartesianImpedance_trajectory_controller/reference_pose", ""),
+        ("mayr", "2"): ("/CartesianImpedance_trajectory_controller/reference_pose", "world"),
+        ("icube", "2"): (
+            "/cartesian_impedance_controller/reference_compliant_frame_trajectory",
+            "iiwa_base",
+        ),
+        ("franka", "1"): (
+            "/cartesian_impedance_example_controller/equilibrium_pose",
+            "panda_link0",
+        ),
+    }
+    for (layout, ros), (topic, frame) in cases.items():
+        bag = tmp_path / (f"{layout}{ros}" + (".bag" if ros == "1" else ""))
+        res = invoke(
+            posed, "-o", bag, "--layout", layout, "--ros", ros, "--clamp", "--diagonal-only"
+        )
+        assert res.exit_code == 0, (layout, ros, res.output)
+        got, _ = read_bag(bag, ros=int(ros))
+        assert topic in got, (layout, ros, sorted(got))
+        assert {m.header.frame_id for _, m in got[topic]} == {frame}

@@ -28,7 +28,7 @@ from wiggle.export.encodings import (
     write_json,
     write_npz,
 )
-from wiggle.export.layouts import LAYOUTS, BagSamples, layout_messages
+from wiggle.export.layouts import LAYOUTS, BagSamples, layout_messages, reference_motion
 from wiggle.export.pipeline import ExportOptions, Prepared, prepare, refusal_hint, start_ns
 from wiggle.export.rosbag import MessageFactory, check_bag_output, write_bag
 from wiggle.export.sidecar import build_sidecar, sidecar_path
@@ -177,7 +177,13 @@ def bag_samples(prepared: Prepared, k: np.ndarray, d: np.ndarray) -> BagSamples:
     s = prepared.samples
     assert s.orientation is not None  # prepare refuses a pose without one
     model = prepared.damping_model or o.damping
+    twist = accel = None
+    if o.layout == "icube":
+        # Its law damps ẋ_ref - ẋ: the reference's own motion, or the damping drags on it.
+        twist, accel = reference_motion(s.t, s.position, s.orientation)
     return BagSamples(
+        twist=twist,
+        accel=accel,
         stamps_ns=bag_stamps_ns(s.t, o.start_time),
         position=s.position,
         orientation=s.orientation,

@@ -15,12 +15,18 @@ namespace, ``--namespace``, equal to the controller's name). ``NS`` below is tha
     ``NS/set_cartesian_stiffness`` ``geometry_msgs/WrenchStamped``: ``force`` = the
     diagonal of K in the controller's root frame (N/m), ``torque`` = the rotational
     stiffness (N·m/rad) — the controller reads no ``frame_id`` and applies them along the
-    root frame's axes, so the off-diagonal share of K is lost (reported, as for
-    ``diagonal``); ``NS/reference_pose`` ``geometry_msgs/PoseStamped`` with ``frame_id`` =
-    ``--frame-id``, which must be the root link (ROS 1 ignores other frames, ROS 2
-    transforms them with TF); ``NS/set_damping_factors`` ``geometry_msgs/Wrench`` (not
-    stamped): the factors ``f_i = D_ii / (2 sqrt(K_ii))`` of its rule ``D = f 2 sqrt(K)``, so it
-    executes our damping. Default NS ``/cartesian_impedance_controller`` (its README's example).
+    root frame's axes, so the off-diagonal share of K is lost (refused above
+    ``DIAGONAL_LOSS_TOLERANCE`` unless accepted, and recorded); ``NS/reference_pose``
+    ``geometry_msgs/PoseStamped`` with ``frame_id`` = ``--frame-id``, the root link of its
+    robot description (ROS 1, ros.cpp l.323-327: a pose in another frame is dropped, an
+    empty ``frame_id`` is taken as the root; ROS 2, master ros.cpp l.779-806: others are
+    transformed with TF); ``NS/set_damping_factors`` ``geometry_msgs/Wrench`` (not stamped):
+    the factors ``f_i = D_ii / (2 sqrt(K_ii))`` of its rule ``D = f 2 sqrt(K)``, so it executes
+    our damping. Default NS ``/CartesianImpedance_trajectory_controller``, the name in its
+    example configuration (ros1 ``res/config/example_controller.yaml`` l.5, spawned by
+    ``res/launch/examples.launch`` l.21-25; master the same file l.12-15). Default
+    ``frame_id``: empty in ROS 1 (the root, whatever its name), ``world`` in ROS 2 (the root
+    of its example robot, ``res/urdf/robot.urdf.xacro`` l.13).
 
 ``icube`` — ICube-Robotics ``cartesian_vic_controller`` (cartesian_controllers_ros2, commit
 7d0f2cd, ``cartesian_vic_controller/src/cartesian_vic_controller.cpp`` l.326-329; ROS 2 only)
@@ -31,7 +37,14 @@ namespace, ``--namespace``, equal to the controller's name). ``NS`` below is tha
     the full 6x6 stiffness, damping and inertia, row-major, expressed in the controller's
     ``vic.frame.id`` (``--stiffness-frame``: the base, or the end-effector). Of the 6x6
     matrices it uses the translational and rotational 3x3 blocks; our coupling blocks are
-    zero. Default NS ``/cartesian_vic_controller``.
+    zero. Default NS ``/cartesian_impedance_controller``, the name both its example
+    configurations give it (``cartesian_vic_controller/config/example_*_config.yaml`` l.1);
+    default ``frame_id`` ``iiwa_base``, their base link (``dynamics.base``, l.30), which the
+    controller configuration written beside the bag names as ``vic.frame.id`` (the frame
+    of the matrices; the examples use the tool frame). The reference twist and acceleration
+    are the trajectory's own (:func:`reference_motion`): the law damps the velocity error
+    ``ẋ_ref - ẋ`` and feeds ``ẍ_ref`` forward (``vanilla_cartesian_impedance_rule.cpp``
+    l.107-121, 220-249), so zeros would make the damping drag on the motion.
 
 ``franka`` — franka_ros ``franka_example_controllers`` ``cartesian_impedance_example_controller``
 (``src/cartesian_impedance_example_controller.cpp`` l.22-24, develop c11f000), and franka_ros2
@@ -41,7 +54,11 @@ namespace, ``--namespace``, equal to the controller's name). ``NS`` below is tha
     be streamed to it: one isotropic translational and rotational value through
     dynamic_reconfigure (``cfg/compliance_param.cfg``), or per-axis through franka_ros2's
     ``~/set_cartesian_stiffness`` service; the values it could take go into the sidecar.
-    Default NS ``/cartesian_impedance_example_controller``.
+    Default NS ``/cartesian_impedance_example_controller`` (the example launch file's remap,
+    ``launch/cartesian_impedance_example_controller.launch`` l.11). ROS 1 only: franka_ros2's
+    controller of that name (jazzy v3.4.0, ``fr3/cartesian_impedance_example_controller.cpp``
+    l.197-198, 254-264) overwrites its target position every tick with a built-in periodic
+    motion, so a bag would move only the orientation.
 
 Conventions: SI units; quaternions (x, y, z, w); matrices row-major.
 """
@@ -77,6 +94,8 @@ class Layout:
     streams_stiffness : whether the stiffness reaches the controller through the bag.
     sources : where the interface comes from.
     target : the ``--target`` whose bounds this controller has (None: any).
+    frame_ids : per ROS version, the default ``header.frame_id`` (what its example
+        configuration accepts).
     ros_refusal : per ROS version the controller is not driven on, why (one line).
     """
 
@@ -89,6 +108,7 @@ class Layout:
     sources: tuple[str, ...]
     target: str | None = None
     ros_refusal: dict[int, str] = field(default_factory=dict)
+    frame_ids: dict[int, str] = field(default_factory=lambda: {1: "base", 2: "base"})
 
     def topics(self, namespace: str | None = None) -> tuple[BagTopic, ...]:
         """The topics in the bag, in the order :func:`layout_messages` refers to them."""
@@ -121,7 +141,7 @@ LAYOUTS: dict[str, Layout] = {
     "mayr": Layout(
         "mayr",
         "matthias-mayr/Cartesian-Impedance-Controller (ROS 1 and ROS 2)",
-        "/cartesian_impedance_controller",
+        "/CartesianImpedance_trajectory_controller",
         (1, 2),
         diagonal=True,
         streams_stiffness=True,
@@ -131,11 +151,12 @@ LAYOUTS: dict[str, Layout] = {
             "master b2a6137 src/cartesian_impedance_controller_ros.cpp l.160-178 (ROS 2 topics)",
         ),
         target="mayr",
+        frame_ids={1: "", 2: "world"},
     ),
     "icube": Layout(
         "icube",
         "ICube-Robotics cartesian_vic_controller (ROS 2): full 6x6 stiffness, damping, inertia",
-        "/cartesian_vic_controller",
+        "/cartesian_impedance_controller",
         (2,),
         diagonal=False,
         streams_stiffness=True,
@@ -146,6 +167,7 @@ LAYOUTS: dict[str, Layout] = {
             "CartesianCompliance.msg; src/utils.cpp l.46-67 (36 values, row-major)",
         ),
         target="icube",
+        frame_ids={2: "iiwa_base"},
     ),
     "franka": Layout(
         "franka",
@@ -164,6 +186,7 @@ LAYOUTS: dict[str, Layout] = {
             "~/set_cartesian_stiffness)",
         ),
         target="franka",
+        frame_ids={1: "panda_link0"},
         ros_refusal={
             2: "franka_ros2's cartesian_impedance_example_controller overwrites its target "
             "position every tick with its own periodic motion (update()), so a bag would move "
@@ -187,6 +210,9 @@ class BagSamples:
     inertia : (3, 3) kg, the mass model (scalar mass: m I).
     k_rot : N·m/rad; d_rot : N·m·s/rad; j_rot : kg·m², the rotational block's values.
     frame_id : ``header.frame_id`` of poses and compliances.
+    twist : (N, 6) the reference's velocity, linear (m/s) then angular (rad/s), base frame;
+        None: zero.
+    accel : (N, 6) its acceleration, m/s² then rad/s², base frame; None: zero.
     """
 
     stamps_ns: np.ndarray
@@ -199,6 +225,46 @@ class BagSamples:
     d_rot: float
     j_rot: float
     frame_id: str
+    twist: np.ndarray | None = None
+    accel: np.ndarray | None = None
+
+
+def _central_difference(t: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``dx/dt`` per sample (N, …): ``(x[i+1] - x[i-1]) / (t[i+1] - t[i-1])`` inside, one-sided
+    at the ends; zeros for a single sample."""
+    out = np.zeros_like(x, dtype=float)
+    if len(t) < 2:
+        return out
+    out[1:-1] = (x[2:] - x[:-2]) / (t[2:] - t[:-2]).reshape(-1, *([1] * (x.ndim - 1)))
+    out[0] = (x[1] - x[0]) / (t[1] - t[0])
+    out[-1] = (x[-1] - x[-2]) / (t[-1] - t[-2])
+    return out
+
+
+def reference_motion(
+    t: np.ndarray, position: np.ndarray, orientation: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The reference's twist and acceleration, (N, 6) each, from its poses by central
+    differences (one-sided at the ends), base frame: linear m/s, m/s²; angular rad/s, rad/s².
+
+    The angular velocity at sample i is the rotation vector of ``R[i+1] R[i-1]ᵀ`` over
+    ``t[i+1] - t[i-1]`` (the spatial angular velocity, which ICube's rule compares with the
+    robot's twist in the base frame); the accelerations are the same differences of the
+    velocities. Conventions: t (N,) s, position (N, 3) m, orientation (N, 4) (x, y, z, w).
+    """
+    from scipy.spatial.transform import Rotation
+
+    t = np.asarray(t, dtype=float)
+    n = len(t)
+    linear = _central_difference(t, np.asarray(position, dtype=float))
+    angular = np.zeros((n, 3))
+    if n >= 2:
+        r = Rotation.from_quat(orientation)
+        lo = np.r_[0, np.arange(n - 2), n - 2]
+        hi = np.r_[1, np.arange(2, n), n - 1]
+        angular = (r[hi] * r[lo].inv()).as_rotvec() / (t[hi] - t[lo])[:, None]
+    twist = np.hstack([linear, angular])
+    return twist, _central_difference(t, twist)
 
 
 def damping_factors(stiffness: np.ndarray, damping: np.ndarray) -> np.ndarray:
@@ -244,8 +310,14 @@ def _compliant_frame(
     point = t["cartesian_control_msgs/msg/CartesianTrajectoryPoint"](
         header=header,
         pose=m.pose(s.position[i], s.orientation[i]),
-        velocity=t["geometry_msgs/msg/Twist"](linear=m.vector3(zero), angular=m.vector3(zero)),
-        acceleration=t["geometry_msgs/msg/Accel"](linear=m.vector3(zero), angular=m.vector3(zero)),
+        velocity=t["geometry_msgs/msg/Twist"](
+            linear=m.vector3(zero if s.twist is None else s.twist[i, :3]),
+            angular=m.vector3(zero if s.twist is None else s.twist[i, 3:]),
+        ),
+        acceleration=t["geometry_msgs/msg/Accel"](
+            linear=m.vector3(zero if s.accel is None else s.accel[i, :3]),
+            angular=m.vector3(zero if s.accel is None else s.accel[i, 3:]),
+        ),
         wrench=m.wrench(zero, zero),
         time_from_start=t["builtin_interfaces/msg/Duration"](sec=0, nanosec=0),
     )

@@ -152,7 +152,8 @@ class ExportOptions:
         layout is refused (its bounds would not be the ones checked).
     rotational_stiffness : k_rot of the bag's 6x6 matrices, N·m/rad.
     clamp : clamp and rate-limit instead of refusing.
-    frame_id : the frame the data are expressed in (sidecar; bag ``header.frame_id``).
+    frame_id : the frame the data are expressed in (sidecar; bag ``header.frame_id``); None:
+        the layout's default for the bag's ROS version (``base`` for files).
     valid_only : drop warm-up samples.
     orientation : a constant equilibrium orientation, unit quaternion (x, y, z, w), base
         frame; replaces the profile's own. None: the profile's (unknown if it has none).
@@ -183,7 +184,7 @@ class ExportOptions:
     target: str | None = None
     rotational_stiffness: float = DEFAULT_ROTATIONAL_STIFFNESS
     clamp: bool = False
-    frame_id: str = "base"
+    frame_id: str | None = None
     valid_only: bool = False
     orientation: tuple[float, float, float, float] | None = None
     layout: str = "wiggle"
@@ -225,8 +226,6 @@ class ExportOptions:
                 raise ValueError(
                     f"{name}: {value:g} is outside the physical range [{lo:g}, {hi:g}]"
                 )
-        if not self.frame_id.strip():
-            raise ValueError("--frame-id: must not be empty")
         if self.orientation is not None:
             q = np.asarray(self.orientation, dtype=float)
             if q.shape != (4,) or not np.all(np.isfinite(q)):
@@ -248,6 +247,13 @@ class ExportOptions:
                 else f"--ros: {layout.description} exists for ROS "
                 f"{' and '.join(map(str, layout.ros))} only"
             )
+        if self.frame_id is None:
+            default = layout.frame_ids.get(ros, "base") if self.format in BAG_FORMATS else "base"
+            object.__setattr__(self, "frame_id", default)
+        elif not self.frame_id.strip() and not (
+            self.format in BAG_FORMATS and layout.frame_ids.get(ros) == self.frame_id
+        ):
+            raise ValueError("--frame-id: must not be empty")
         if self.namespace is not None and not self.namespace.startswith("/"):
             raise ValueError(f"--namespace: must start with '/', got {self.namespace!r}")
         start_ns(self.start_time)  # validates
