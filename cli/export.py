@@ -92,6 +92,12 @@ def export(
         help="Controller whose bounds are checked \\[default: the layout's, else generic].",
         show_default=False,
     ),
+    ramp_in: float = typer.Option(
+        0.0,
+        "--ramp-in",
+        help="Prepend a ramp of S seconds from the controller's initial stiffness (mayr).",
+        metavar="S",
+    ),
     diagonal_only: bool = typer.Option(
         False,
         "--diagonal-only",
@@ -203,6 +209,7 @@ def export(
             damping=model,
             target=None if target is None else target.value,
             diagonal_only=diagonal_only,
+            ramp_in_s=ramp_in,
             rotational_stiffness=rotational_stiffness,
             clamp=clamp,
             frame_id=frame_id,

@@ -22,6 +22,7 @@ from test_export_support import (
 )
 
 from wiggle.compute import compute_profile
+from wiggle.files.profile import read_profile
 from wiggle.export.damping import damping_scalar_mass
 from wiggle.export.stability import kronander_billard
 from wiggle.params import Params
@@ -102,7 +103,9 @@ def test_target_bounds_refused_then_clamped(stiff, tmp_path):
     )
     assert res.exit_code == 0, res.output
     res = invoke(
-        stiff, "-o", tmp_path / "m.csv", "--format", "diagonal", "--target", "mayr", "--clamp"
+        stiff,
+        *("-o", tmp_path / "m.csv", "--format", "diagonal", "--target", "mayr", "--clamp"),
+        *("--filter-time-constant", "0"),  # the clamp's own count, no start-up ramp
     )
     assert res.exit_code == 0, res.output
     meta = json.loads((tmp_path / "m.csv.meta.json").read_text())
@@ -273,9 +276,34 @@ def test_fig3_end_to_end_passes_for_mayr(tmp_path):
         "--rate",
         "500",
     )
+    # Mayr's controller starts at 200 N/m and filters up to the warm-up's K_max: the
+    # executed K rises faster than its damping allows, refused with the way out named.
+    assert res.exit_code == 1 and "--ramp-in" in str(res.exception), res.output
+    assert "as executed" in str(res.exception)
+    res = invoke(
+        prof,
+        "-o",
+        tmp_path / "fig3.csv",
+        "--format",
+        "diagonal",
+        "--target",
+        "mayr",
+        *("--rate", "500", "--ramp-in", "1"),
+    )
     assert res.exit_code == 0, res.output
     meta = json.loads((tmp_path / "fig3.csv.meta.json").read_text())
     assert meta["checks"]["verdict"] == "pass"
+    # 1 s at 500 Hz before the profile's first sample, from 200 N/m to its first K
+    assert meta["ramp_in"]["samples"] == 500 and meta["ramp_in"]["from_stiffness_n_per_m"] == 200
+    assert meta["executed"]["initial_state"]["stiffness_n_per_m"] == 200.0
+    with open(tmp_path / "fig3.csv", newline="") as f:
+        rows = np.array(list(csv.reader(f))[1:], dtype=float)
+    first = read_profile(prof)
+    np.testing.assert_allclose(rows[0, 0], first.t[0] - 1.0, atol=1e-12)
+    np.testing.assert_allclose(rows[0, 4:7], 200.0)  # kx, ky, kz at the ramp's start
+    np.testing.assert_allclose(rows[500, 4:7], np.diagonal(first.stiffness[0]), rtol=1e-12)
+    steps = np.diff(rows[:501, 4])
+    np.testing.assert_allclose(steps, steps[0], rtol=1e-9)  # linear
     assert meta["samples"]["warmup_samples"] > 0  # warm-up kept by default
     assert meta["time"]["output_rate_hz"] == 500.0
     assert "usually runs" not in res.output  # 500 Hz is mayr's update_frequency

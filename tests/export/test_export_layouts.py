@@ -136,6 +136,8 @@ def test_mayr_ros2(posed, tmp_path):
         "--namespace",
         "/my_controller",
         "--diagonal-only",
+        "--filter-time-constant",
+        "0",
     )
     assert res.exit_code == 0, res.output
     prof = read_profile(posed)
@@ -189,7 +191,18 @@ def test_mayr_ros2(posed, tmp_path):
 def test_mayr_ros1_bag_file(posed, tmp_path):
     bag = tmp_path / "mayr.bag"
     res = invoke(
-        posed, "-o", bag, "--layout", "mayr", "--ros", "1", "--frame-id", "world", "--diagonal-only"
+        posed,
+        "-o",
+        bag,
+        "--layout",
+        "mayr",
+        "--ros",
+        "1",
+        "--frame-id",
+        "world",
+        "--diagonal-only",
+        "--filter-time-constant",
+        "0",
     )
     assert res.exit_code == 0, res.output
     got, types = read_bag(bag, ros=1)
@@ -486,7 +499,9 @@ def test_a_per_axis_layout_refuses_what_the_diagonal_loses(posed, tmp_path):
     assert res.exit_code == 1 and not bag.exists()
     message = str(res.exception)
     assert "the diagonal drops up to" in message and "--layout icube" in message
-    res = invoke(posed, "-o", bag, "--layout", "mayr", "--clamp", "--diagonal-only")
+    res = invoke(
+        posed, "-o", bag, "--layout", "mayr", "--clamp", "--diagonal-only", "--ramp-in", "1"
+    )
     assert res.exit_code == 0, res.output
     meta = json.loads((bag / "wiggle.meta.json").read_text())
     # The soft axis is the wiggle's own direction (1, 1, 0.3): its nearest base axis, x or y,
@@ -539,7 +554,10 @@ def test_real_ros1_finds_nothing_to_migrate_and_plays_every_message(posed, tmp_p
     import time
 
     bags = {
-        "mayr": ("--layout", "mayr", "--diagonal-only", "--frame-id", "world"),
+        "mayr": (
+            *("--layout", "mayr", "--diagonal-only", "--frame-id", "world"),
+            *("--filter-time-constant", "0"),  # the bag's samples are the profile's
+        ),
         "wiggle": ("--layout", "wiggle", "--rate", "50"),
         "franka": ("--layout", "franka", "--clamp", "--diagonal-only", "--rate", "50"),
     }
@@ -650,8 +668,9 @@ def test_each_layout_defaults_to_what_its_example_configuration_accepts(posed, t
     }
     for (layout, ros), (topic, frame) in cases.items():
         bag = tmp_path / (f"{layout}{ros}" + (".bag" if ros == "1" else ""))
+        ramp = ("--ramp-in", "1") if layout == "mayr" else ()
         res = invoke(
-            posed, "-o", bag, "--layout", layout, "--ros", ros, "--clamp", "--diagonal-only"
+            posed, "-o", bag, "--layout", layout, "--ros", ros, "--clamp", "--diagonal-only", *ramp
         )
         assert res.exit_code == 0, (layout, ros, res.output)
         got, _ = read_bag(bag, ros=int(ros))

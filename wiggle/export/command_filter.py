@@ -78,20 +78,25 @@ class CommandFilter:
             "tick_hz": self.tick_hz,
             "time_constant_s": self.time_constant_s,
             "source": self.source,
-            "initial_state": "the first command (the controller holds the profile's first "
-            "sample when playback starts)",
         }
 
 
-def filtered(t: np.ndarray, command: np.ndarray, f: CommandFilter) -> np.ndarray:
+def filtered(
+    t: np.ndarray, command: np.ndarray, f: CommandFilter, initial: np.ndarray | None = None
+) -> np.ndarray:
     """The executed values at the sample times ``t`` for commands held between them.
 
     ``command[i]`` is published at ``t[i]``; the value at ``t[i]`` is the one just before it
-    takes effect, and the executed value starts at ``command[0]``. Any trailing shape.
+    takes effect. The executed value starts at ``initial`` (the controller's own state when
+    the first command arrives; None: ``command[0]``, as if it already held it). Any trailing
+    shape; ``initial`` has the shape of one command.
     """
     c = np.asarray(command, dtype=float)
-    if len(t) < 2 or f.step >= 1.0:
+    start = c[0] if initial is None else np.asarray(initial, dtype=float)
+    if f.step >= 1.0:
         return c.copy()
+    if len(t) < 2:
+        return start[None].copy()
     dt = np.diff(t)
     keep = (1.0 - f.step) ** (dt * f.tick_hz)
     if np.ptp(dt) <= 1e-9 * dt.max():
@@ -100,10 +105,11 @@ def filtered(t: np.ndarray, command: np.ndarray, f: CommandFilter) -> np.ndarray
 
         k = float(keep.mean())
         flat = c.reshape(len(c), -1)
-        y, _ = lfilter([0.0, 1.0 - k], [1.0, -k], flat, axis=0, zi=flat[:1])
+        # lfilter's state is y[0] here (b[0] = 0): the executed value before the first command
+        y, _ = lfilter([0.0, 1.0 - k], [1.0, -k], flat, axis=0, zi=start.reshape(1, -1))
         return y.reshape(c.shape)
     out = np.empty_like(c)
-    out[0] = x = c[0]
+    out[0] = x = start
     for i in range(1, len(t)):
         x = c[i - 1] + keep[i - 1] * (x - c[i - 1])
         out[i] = x

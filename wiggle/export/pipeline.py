@@ -50,9 +50,9 @@ from wiggle.export.clamp import ClampReport, clamp_profile
 from wiggle.export.command_filter import CommandFilter, executed_damping_ratio, filtered
 from wiggle.export.damping import DampingModel
 from wiggle.export.frames import PrincipalFrames, track_frames
-from wiggle.export.resample import Samples, resample, time_scaled
+from wiggle.export.resample import Samples, resample, time_scaled, with_ramp_in
 from wiggle.export.stability import StabilityResult
-from wiggle.export.targets import TARGETS, Target, get_target
+from wiggle.export.targets import MAYR_MIN_TIME_CONSTANT_S, TARGETS, Target, get_target
 from wiggle.files.profile import Profile
 from wiggle.limits import MAX_RATE_HZ
 from wiggle.method.spd import symmetrise
@@ -163,6 +163,9 @@ class ExportOptions:
         ``"0"`` (the profile's own times, from the epoch: for tests, not for robots).
     stiffness_frame : ``"base"``, or ``"ee"``: K and D written in the end-effector frame.
     filter_time_constant_s : override the target's command filter (0: none), s.
+    ramp_in_s : prepend a ramp this long, s, from the target's initial stiffness (the
+        controller's own state when it starts) to the profile's first K, at the first pose
+        (0: none; the target must state its initial state).
     diagonal_only : accept a per-axis projection of K (a diagonal format or layout) that
         drops more than :data:`DIAGONAL_LOSS_TOLERANCE` of it; the loss is recorded.
     at_m : place the trajectory: its first point moves here, m (base frame), the rest with it.
@@ -195,6 +198,7 @@ class ExportOptions:
     at_m: tuple[float, float, float] | None = None
     robot_inertia: RobotInertia | None = field(default=None, compare=False)
     diagonal_only: bool = False
+    ramp_in_s: float = 0.0
 
     def __post_init__(self) -> None:
         if self.format not in FORMATS:
@@ -278,6 +282,23 @@ class ExportOptions:
             math.isfinite(self.filter_time_constant_s) and self.filter_time_constant_s >= 0
         ):
             raise ValueError("--filter-time-constant: must be a number >= 0 (0: no filter)")
+        if (
+            self.target == "mayr"
+            and self.filter_time_constant_s
+            and self.filter_time_constant_s < MAYR_MIN_TIME_CONSTANT_S
+        ):
+            raise ValueError(
+                f"--filter-time-constant: Mayr's filter caps its share at 0.999999 per second, "
+                f"so its time constant is at least {MAYR_MIN_TIME_CONSTANT_S:.3f} s (or 0: none)"
+            )
+        if not (math.isfinite(self.ramp_in_s) and 0.0 <= self.ramp_in_s <= 60.0):
+            raise ValueError(f"--ramp-in: expected 0-60 s, got {self.ramp_in_s:g}")
+        if self.ramp_in_s and TARGETS[self.target].initial_stiffness_n_per_m is None:
+            stated = ", ".join(n for n, t in TARGETS.items() if t.initial_stiffness_n_per_m)
+            raise ValueError(
+                f"--ramp-in: the {self.target} target states no initial stiffness to ramp from "
+                f"(targets that do: {stated})"
+            )
 
     @property
     def ros(self) -> int | None:
@@ -632,6 +653,9 @@ def prepare(profile: Profile, options: ExportOptions) -> Prepared:
         output_rate = options.rate_hz
     else:
         output_rate = source_rate / options.time_scale
+    if options.ramp_in_s:
+        k_start = target.initial_stiffness_n_per_m * np.eye(3)  # type: ignore[operator]
+        s = with_ramp_in(s, options.ramp_in_s, output_rate, k_start)
     if target.rate_hz is not None and abs(output_rate - target.rate_hz) > 1e-6 * target.rate_hz:
         warnings.append(
             f"output at {output_rate:g} Hz, {target.name} usually runs at {target.rate_hz:g} Hz "
@@ -727,14 +751,32 @@ def prepare(profile: Profile, options: ExportOptions) -> Prepared:
             check, stability = stability_check(out.t, model.unit_mass(k), model.unit_mass(d_exec))
         else:
             # The robot executes the filtered K and D: the check that counts is on those.
-            k_run = filtered(out.t, k, command_filter)
-            d_run = filtered(out.t, d_exec, command_filter)
+            # From what the controller holds when it starts (where its source states it).
+            k_init = d_init = None
+            if target.initial_stiffness_n_per_m is not None:
+                k_init = target.initial_stiffness_n_per_m * np.eye(3)
+                d_init = target.initial_damping_n_s_per_m * np.eye(3)  # type: ignore[operator]
+            k_run = filtered(out.t, k, command_filter, k_init)
+            d_run = filtered(out.t, d_exec, command_filter, d_init)
             _, commanded = stability_check(out.t, model.unit_mass(k), model.unit_mass(d_exec))
             check, stability = stability_check(
                 out.t, model.unit_mass(k_run), model.unit_mass(d_run)
             )
             tau = command_filter.time_constant_s
             check = replace(check, name=f"{check.name}, as executed (filter tau {tau:.3g} s)")
+            if (
+                not check.ok
+                and k_init is not None
+                and not options.ramp_in_s
+                and check.spans
+                and check.spans[0].start_s <= out.t[0] + 1e-9
+            ):
+                check = replace(
+                    check,
+                    detail=f"{check.detail} (the controller starts at "
+                    f"{target.initial_stiffness_n_per_m:g} N/m and filters from there: "
+                    "--ramp-in S ramps to the profile's first K)",
+                )
             zeta = executed_damping_ratio(model.unit_mass(k_run), model.unit_mass(d_run))
             low = zeta < model.damping_ratio * (1.0 - DAMPING_RATIO_RTOL)
             executed = Executed(

@@ -24,6 +24,7 @@ Shapes: ``t (N,)`` s, ``position (N, 3)`` m, stiffness ``(N, 3, 3)`` N/m, row-ma
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -89,6 +90,29 @@ def time_scaled(s: Samples, factor: float) -> Samples:
         s.valid,
         s.source_index,
         s.orientation,
+    )
+
+
+def with_ramp_in(s: Samples, duration_s: float, rate_hz: float, k_start: np.ndarray) -> Samples:
+    """``s`` with a ramp of ``duration_s`` s at ``rate_hz`` prepended: the stiffness goes
+    linearly (a convex combination: SPD throughout) from ``k_start`` (3, 3) N/m, the
+    controller's state when it starts, to ``s``'s first K, at the first pose. The ramp takes
+    the times just before ``s.t[0]`` (the profile keeps its own); its samples copy no
+    source sample (``source_index`` -1) and count as valid."""
+    n = max(1, math.ceil(duration_s * rate_hz - HIT_TOL))
+    share = (np.arange(n) / n)[:, None, None]
+    k = (1.0 - share) * np.asarray(k_start, dtype=float) + share * s.stiffness[0]
+    t = s.t[0] - (n - np.arange(n)) / rate_hz
+    return Samples(
+        np.concatenate([t, s.t]),
+        np.concatenate([np.repeat(s.position[:1], n, axis=0), s.position]),
+        np.concatenate([k, s.stiffness]),
+        np.concatenate([np.repeat(s.haptic_stiffness[:1], n, axis=0), s.haptic_stiffness]),
+        np.concatenate([np.ones(n, dtype=bool), s.valid]),
+        np.concatenate([np.full(n, -1), s.source_index]),
+        None
+        if s.orientation is None
+        else np.concatenate([np.repeat(s.orientation[:1], n, axis=0), s.orientation]),
     )
 
 

@@ -156,6 +156,16 @@ def build_sidecar(
             "what": "the stability check runs on K and D as the controller executes them, "
             "through its command filter; the unfiltered command's margin is kept here",
             "command_filter": ex.command_filter.as_dict(),
+            "initial_state": "the first command (the controller is taken to hold the first "
+            "sample when playback starts)"
+            if prepared.target.initial_stiffness_n_per_m is None
+            else {
+                "stiffness_n_per_m": prepared.target.initial_stiffness_n_per_m,
+                "damping_n_s_per_m": prepared.target.initial_damping_n_s_per_m,
+                "what": "the executed K and D start from what the controller holds when it "
+                "starts, and follow its filter from there",
+                "source": prepared.target.initial_source,
+            },
             "margin_executed": prepared.report.margin,
             "margin_commanded": ex.commanded.margin,
             "commanded_stable": ex.commanded.stable,
@@ -163,6 +173,16 @@ def build_sidecar(
             "damping_ratio_executed_min": ex.min_damping_ratio,
             "damping_ratio_low": _spans(ex.low_damping_spans),
             "damping_ratio_rtol": DAMPING_RATIO_RTOL,
+        }
+    if o.ramp_in_s:
+        ramp = prepared.samples.source_index[: int(np.argmax(prepared.samples.source_index >= 0))]
+        meta["ramp_in"] = {
+            "duration_s": o.ramp_in_s,
+            "samples": len(ramp),
+            "from_stiffness_n_per_m": prepared.target.initial_stiffness_n_per_m,
+            "what": "prepended before the profile's first sample, at its first pose: K goes "
+            "linearly from the controller's initial stiffness to the profile's first K",
+            "source": prepared.target.initial_source,
         }
     if o.ros is not None:
         meta["bag"] = _bag_block(prepared)

@@ -16,6 +16,7 @@ motion.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from wiggle.export.command_filter import CommandFilter
@@ -39,6 +40,10 @@ class Target:
     stiffness_frame : the frame the controller's per-axis values are expressed in.
     command_filter : how the controller smooths a new K and D (None: applied as sent).
     sources : where each figure comes from (repository, file, commit).
+    initial_stiffness_n_per_m : the translational stiffness the controller holds when it
+        starts, before any command (isotropic, N/m; None: not stated, or not filtered).
+    initial_damping_n_s_per_m : its damping then, N·s/m (isotropic).
+    initial_source : where the initial state is stated.
     """
 
     name: str
@@ -55,6 +60,9 @@ class Target:
     stiffness_frame: str = "base"
     command_filter: CommandFilter | None = None
     sources: tuple[str, ...] = ()
+    initial_stiffness_n_per_m: float | None = None
+    initial_damping_n_s_per_m: float | None = None
+    initial_source: str = ""
 
     def as_dict(self) -> dict[str, object]:
         """Plain data for the sidecar."""
@@ -72,6 +80,13 @@ class Target:
             if self.command_filter is None
             else self.command_filter.as_dict(),
             "sources": list(self.sources),
+            "initial_state": None
+            if self.initial_stiffness_n_per_m is None
+            else {
+                "stiffness_n_per_m": self.initial_stiffness_n_per_m,
+                "damping_n_s_per_m": self.initial_damping_n_s_per_m,
+                "source": self.initial_source,
+            },
         }
 
 
@@ -81,6 +96,22 @@ FRANKA_EXAMPLE_FILTER = CommandFilter(
     "franka_ros cartesian_impedance_example_controller.h l.44 filter_params_ = 0.005 per 1 kHz "
     "tick, on stiffness, damping and pose separately (.cpp l.188-199)",
 )
+
+#: Mayr's filter as the controller configuration beside a bag sets it (``filtering/stiffness``
+#: and ``filtering/pose``): the shipped 0.1 per second is a 9.5 s time constant, under which a
+#: profile of seconds is barely executed. Its formula caps the share at 0.999999 per second
+#: (``filterStep``), so τ cannot go below about 0.072 s (:data:`MAYR_MIN_TIME_CONSTANT_S`).
+MAYR_FILTER_TIME_CONSTANT_S = 0.1
+MAYR_UPDATE_HZ = 500.0
+MAYR_FILTER = CommandFilter.from_time_constant(
+    MAYR_FILTER_TIME_CONSTANT_S,
+    MAYR_UPDATE_HZ,
+    "matthias-mayr/Cartesian-Impedance-Controller filtering/stiffness and filtering/pose as the "
+    "controller configuration written beside the bag sets them (tau 0.1 s at update_frequency "
+    "500 Hz; the shipped 0.1/s is tau 9.49 s, ros1 3c6b616 ros.cpp l.172-177); "
+    "cartesian_impedance_controller.cpp l.37-53 the filter",
+)
+MAYR_MIN_TIME_CONSTANT_S = -1.0 / math.log(1.0 - 0.999999)
 
 TARGETS: dict[str, Target] = {
     "generic": Target(
@@ -178,14 +209,20 @@ TARGETS: dict[str, Target] = {
         k_rot_max=100.0,
         rate_hz=500.0,
         diagonal_only=True,
-        command_filter=CommandFilter.mayr(0.1, 500.0),
+        command_filter=MAYR_FILTER,
+        initial_stiffness_n_per_m=200.0,
+        initial_damping_n_s_per_m=2.0 * math.sqrt(200.0),
+        initial_source="matthias-mayr/Cartesian-Impedance-Controller ros1 3c6b616 "
+        "src/cartesian_impedance_controller.cpp l.82-88: setStiffness(200, 200, 200, 20, 20, "
+        "20) at construction, damping factors 1 (D = 2 sqrt(K), l.180-190); master b2a6137 "
+        "parameters stiffness.translation.* default 200",
         sources=(
             "matthias-mayr/Cartesian-Impedance-Controller ros1 3c6b616 include/"
             "cartesian_impedance_controller/cartesian_impedance_controller_ros.h l.299-307: "
             "hard limits on input, translation [0, 1500] N/m, rotation [0, 100] Nm/rad "
             "(ROS 2 master b2a6137 parameters: [0, 2000] / [0, 300], topics unbounded)",
-            "ros.cpp l.172-177: filtering/stiffness = 0.1 (share per second), "
-            "update_frequency 500 Hz; cartesian_impedance_controller.cpp l.37-53 the filter",
+            "ros.cpp l.172-177: update_frequency 500 Hz; filtering/stiffness and /pose as the "
+            "controller configuration beside the bag sets them (tau 0.1 s)",
         ),
     ),
     "icube": Target(
