@@ -22,9 +22,9 @@ from test_export_support import (
 )
 
 from wiggle.compute import compute_profile
-from wiggle.files.profile import read_profile
 from wiggle.export.damping import damping_scalar_mass
 from wiggle.export.stability import kronander_billard
+from wiggle.files.profile import read_profile
 from wiggle.params import Params
 
 
