@@ -511,6 +511,8 @@ def test_a_per_axis_layout_refuses_what_the_diagonal_loses(posed, tmp_path):
     assert meta["bag"]["accepted_with_diagonal_only"] is True
 
 
+NS_MAYR = "CartesianImpedance_trajectory_controller"
+
 #: Real ROS 1 (Debian's ros-core, python3-rosbag, python3-rostopic), where installed.
 ROS1 = bool(
     shutil.which("rosbag") and shutil.which("roscore") and Path("/usr/bin/python3").exists()
@@ -598,6 +600,18 @@ def test_real_ros1_finds_nothing_to_migrate_and_plays_every_message(posed, tmp_p
             except OSError:
                 assert time.monotonic() < deadline, "roscore did not start"
                 time.sleep(0.2)
+        # The controller configuration loads as ROS 1 parameters, under the controller's name
+        yaml_file = tmp_path / "mayr.bag.controller.yaml"
+        subprocess.run(["rosparam", "load", str(yaml_file)], env=env, check=True, timeout=60)
+        got = subprocess.run(
+            ["rosparam", "get", f"/{NS_MAYR}/filtering/stiffness"],
+            env=env,
+            check=True,
+            timeout=60,
+            capture_output=True,
+            text=True,
+        )
+        assert float(got.stdout) == 1.0  # the bag was exported with no filter
         (tmp_path / "sub.py").write_text(SUBSCRIBER)
         sub = subprocess.Popen(
             ["/usr/bin/python3", str(tmp_path / "sub.py"), str(tmp_path / "got.jsonl"), str(n)],
@@ -676,3 +690,86 @@ def test_each_layout_defaults_to_what_its_example_configuration_accepts(posed, t
         got, _ = read_bag(bag, ros=int(ros))
         assert topic in got, (layout, ros, sorted(got))
         assert {m.header.frame_id for _, m in got[topic]} == {frame}
+
+
+def mayr_step(p: float, f: float) -> float:
+    """Mayr's filterStep (cartesian_impedance_controller.cpp l.37-53, ros1 3c6b616), as written
+    there: the per-tick step of its filtering parameter p at update_frequency f."""
+    kappa = -1 / np.log(1 - min(p, 0.999999))
+    return 1.0 / (kappa * f + 1.0)
+
+
+def test_every_bag_has_the_controller_configuration_its_sidecar_assumes(posed, tmp_path):
+    import yaml
+
+    from wiggle.robot.model import load_arm  # noqa: F401  (the sim extra is in dev)
+
+    bags = {
+        "mayr2": ("--layout", "mayr", "--diagonal-only", "--ramp-in", "1"),
+        "mayr1.bag": ("--layout", "mayr", "--diagonal-only", "--ramp-in", "1", "--ros", "1"),
+        "icube": ("--layout", "icube"),
+        "icube_robot": ("--layout", "icube", "--robot", "panda", "--at", "0.5,0.1,0.4"),
+        "franka.bag": ("--layout", "franka", "--clamp", "--diagonal-only"),
+        "own": ("--layout", "wiggle", "--namespace", "/my/ctrl"),
+    }
+    for name, args in bags.items():
+        res = invoke(posed, "-o", tmp_path / name, *args)
+        assert res.exit_code == 0, (name, res.output)
+    # ROS 2: inside the bag directory; ROS 1: beside the .bag, as the sidecar
+    assert not (tmp_path / "mayr2.controller.yaml").exists()
+    load = {
+        name: yaml.safe_load(
+            (tmp_path / name / f"{name}.controller.yaml").read_text()
+            if not name.endswith(".bag")
+            else (tmp_path / f"{name}.controller.yaml").read_text()
+        )
+        for name in bags
+    }
+    meta2 = json.loads((tmp_path / "mayr2" / "wiggle.meta.json").read_text())
+    step = meta2["executed"]["command_filter"]["step_per_tick"]
+    # Mayr: its filter, computed with its own formula from what the YAML sets, is the one
+    # the sidecar's model ran; the controller's name is the bag's namespace
+    ros2 = load["mayr2"]["CartesianImpedance_trajectory_controller"]["ros__parameters"]
+    assert ros2["filtering"]["stiffness"] == ros2["filtering"]["pose"]
+    assert mayr_step(ros2["filtering"]["stiffness"], ros2["update_frequency"]) == pytest.approx(
+        step, rel=1e-9
+    )
+    assert meta2["executed"]["command_filter"]["time_constant_s"] == pytest.approx(0.1)
+    assert (
+        load["mayr2"]["controller_manager"]["ros__parameters"][
+            "CartesianImpedance_trajectory_controller"
+        ]["type"]
+        == "cartesian_impedance_controller/CartesianImpedanceController"
+    )
+    ros1 = load["mayr1.bag"]["CartesianImpedance_trajectory_controller"]
+    assert ros1["filtering"] == ros2["filtering"] and ros1["update_frequency"] == 500.0
+    # ICube: the matrices' frame is the poses' frame; the natural inertia only with --robot
+    for name, natural in (("icube", False), ("icube_robot", True)):
+        got, _ = read_bag(tmp_path / name)
+        (msgs,) = got.values()
+        vic = load[name]["cartesian_impedance_controller"]["ros__parameters"]["vic"]
+        assert vic["frame"]["id"] == msgs[0][1].header.frame_id == "iiwa_base"
+        assert vic["use_natural_robot_inertia"] is natural
+    # franka_ros: one isotropic stiffness, the median of the mean principal K, within its range
+    k = read_profile(posed).stiffness
+    expected = min(400.0, float(np.median(np.linalg.eigvalsh(k).mean(axis=1))))
+    assert load["franka.bag"] == {
+        "translational_stiffness": pytest.approx(expected),
+        "rotational_stiffness": 10.0,
+        "nullspace_stiffness": 0.5,
+    }
+    meta = json.loads((tmp_path / "franka.bag.meta.json").read_text())
+    assert (
+        "dynparam load /cartesian_impedance_example_controller/"
+        in (meta["bag"]["controller_config"]["how"])
+    )
+    own = load["own"]["wiggle"]
+    assert own["topics"]["stiffness"] == "/my/ctrl/stiffness"
+
+
+def test_a_bag_export_refuses_to_overwrite_its_controller_configuration(posed, tmp_path):
+    yaml_file = tmp_path / "m.bag.controller.yaml"
+    yaml_file.write_text("mine\n")
+    res = invoke(posed, "-o", tmp_path / "m.bag", "--layout", "mayr", "--diagonal-only")
+    assert res.exit_code == 1 and "m.bag.controller.yaml" in str(res.exception)
+    assert yaml_file.read_text() == "mine\n" and not (tmp_path / "m.bag").exists()

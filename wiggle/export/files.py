@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from wiggle.export.checks import CheckReport, ExportRefused
+from wiggle.export.controller_config import controller_config
 from wiggle.export.encodings import (
     COLUMNS,
     CSV_FORMATS,
@@ -30,7 +31,13 @@ from wiggle.export.encodings import (
 )
 from wiggle.export.layouts import LAYOUTS, BagSamples, layout_messages, reference_motion
 from wiggle.export.pipeline import ExportOptions, Prepared, prepare, refusal_hint, start_ns
-from wiggle.export.rosbag import MessageFactory, check_bag_output, write_bag
+from wiggle.export.rosbag import (
+    MessageFactory,
+    bag_outputs,
+    check_bag_output,
+    controller_config_path,
+    write_bag,
+)
 from wiggle.export.sidecar import build_sidecar, sidecar_path
 from wiggle.files.output import atomic_output, check_output, refuse_inputs
 from wiggle.files.profile import read_profile
@@ -82,7 +89,13 @@ def export_profile(
     if not check_only:
         if out is None:
             raise ValueError("an output path is needed unless check_only")
-        refuse_inputs(out, (profile_path,))
+        written = (
+            bag_outputs(out, options.ros)
+            if options.ros is not None
+            else (out, sidecar_path(out, options.format))
+        )
+        for path in written:  # a derived name may be an input too
+            refuse_inputs(path, (profile_path,))
         if options.ros is not None:
             check_bag_output(out, force, options.ros)
         else:
@@ -123,7 +136,13 @@ def write_encoded(prepared: Prepared, out: Path, meta: dict, force: bool) -> Non
         factory = MessageFactory(o.ros)
         bag = bag_samples(prepared, k, d)
         messages = layout_messages(layout, factory, bag)
-        write_bag(out, factory, layout.topics(o.namespace), messages, meta, force)
+        config = controller_config(prepared, out.name)
+        meta["bag"]["controller_config"] = {
+            "file": controller_config_path(out, o.ros).name,
+            "values": config.values,
+            "how": config.how,
+        }
+        write_bag(out, factory, layout.topics(o.namespace), messages, meta, force, config.text)
         return
     side = sidecar_path(out, o.format)
     # the data file is renamed into place last: a sidecar without data is the lesser harm

@@ -140,10 +140,22 @@ def bag_sidecar_path(path: Path, ros: int) -> Path:
     return path / SIDECAR_NAME if ros == 2 else path.with_name(path.name + ".meta.json")
 
 
+def controller_config_path(path: Path, ros: int) -> Path:
+    """Where a bag's controller configuration goes: ``NAME.controller.yaml`` inside a ROS 2
+    bag directory, beside a ROS 1 file."""
+    name = f"{path.name}.controller.yaml"
+    return path / name if ros == 2 else path.with_name(name)
+
+
+def bag_outputs(path: Path, ros: int) -> tuple[Path, ...]:
+    """Every file a bag export writes: the bag, its sidecar and its controller configuration."""
+    return (path, bag_sidecar_path(path, ros), controller_config_path(path, ros))
+
+
 def check_bag_output(path: Path, force: bool, ros: int = 2) -> None:
-    """Fail before any work if the bag (or a ROS 1 bag's sidecar) exists without ``force``,
-    or its folder does not exist."""
-    for p in (path,) if ros == 2 else (path, bag_sidecar_path(path, 1)):
+    """Fail before any work if the bag (or a ROS 1 bag's sidecar or controller
+    configuration) exists without ``force``, or its folder does not exist."""
+    for p in (path,) if ros == 2 else bag_outputs(path, 1):
         if p.exists() and not force:
             raise OutputExistsError(p)
     if not path.parent.exists():
@@ -184,8 +196,9 @@ def write_bag(
     messages: Iterable[tuple[int, int, Any]],
     meta: dict[str, Any],
     force: bool = False,
+    controller_yaml: str | None = None,
 ) -> None:
-    """Write the bag ``path`` and its sidecar ``meta``.
+    """Write the bag ``path``, its sidecar ``meta`` and its controller configuration.
 
     Parameters
     ----------
@@ -194,17 +207,27 @@ def write_bag(
     topics : the topics, in the order ``messages`` refers to them.
     messages : ``(topic index, bag time ns, message)`` in time order; times must be >= 0.
     meta : the sidecar content.
+    controller_yaml : the controller configuration (:func:`controller_config_path`), or None.
     """
     if factory.ros == 2:
         with atomic_directory(path, force) as tmp:
             _write(tmp, factory, topics, messages)
             (tmp / SIDECAR_NAME).write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
+            if controller_yaml is not None:
+                config = controller_config_path(tmp, 2).with_name(f"{path.name}.controller.yaml")
+                config.write_text(controller_yaml, encoding="utf-8")
         return
     side = bag_sidecar_path(path, 1)
-    with atomic_output(path, force) as tmp_bag, atomic_output(side, force) as tmp_side:
+    config = controller_config_path(path, 1)
+    with contextlib.ExitStack() as stack:
+        tmp_bag = stack.enter_context(atomic_output(path, force))
+        tmp_side = stack.enter_context(atomic_output(side, force))
+        tmp_config = stack.enter_context(atomic_output(config, force)) if controller_yaml else None
         tmp_bag.unlink()  # the ROS 1 writer creates its file itself
         _write(tmp_bag, factory, topics, messages)
         tmp_side.write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
+        if tmp_config is not None and controller_yaml is not None:
+            tmp_config.write_text(controller_yaml, encoding="utf-8")
 
 
 def _write(

@@ -233,8 +233,9 @@ def _bag_block(prepared: Prepared) -> dict[str, Any]:
             "controller_bounds": [0.001, 2.0],
         }
         block["controller_settings"] = (
-            "set filtering/stiffness and filtering/pose near 1 (their default 0.1 closes 10 % "
-            "of a change per second: a time constant of 9.5 s)"
+            "filtering/stiffness and filtering/pose as the controller configuration beside the "
+            "bag sets them (controller_config below); their shipped 0.1 closes 10 % of a "
+            "change per second, a time constant of 9.5 s"
         )
     if o.layout == "franka":
         eig = np.linalg.eigvalsh(s.stiffness)
