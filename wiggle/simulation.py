@@ -34,6 +34,7 @@ import numpy as np
 
 from wiggle.errors import InputError
 from wiggle.export.bag_commands import is_bag, read_bag_commands
+from wiggle.export.command_filter import CommandFilter
 from wiggle.export.damping import DampingModel
 from wiggle.export.pipeline import ExportOptions, prepare_export
 from wiggle.export.targets import TARGETS, Target, get_target
@@ -372,6 +373,7 @@ def _commands(source: Path, options: SimulateOptions, warnings: list[str]) -> tu
             prepared.damping,
             rate,
             _filter_step(target.command_filter, options.rate_hz),
+            _initial_kd(target.as_dict().get("initial_state")),
         )
         model = prepared.damping_model or options.damping
         return commands, {"damping": model.describe(), "placed": True}
@@ -428,7 +430,7 @@ def _export_commands(
         arrays["stiffness"],
         arrays["damping"],
         rate,
-        _filter_step(target.command_filter, options.rate_hz),
+        *_sidecar_filter(meta, target, options.rate_hz),
     )
     damping = meta.get("damping", {}) if isinstance(meta, dict) else {}
     return commands, {"damping": damping}
@@ -446,7 +448,7 @@ def _bag_commands(source: Path, options: SimulateOptions) -> tuple[Commands, dic
         bag.stiffness,
         bag.damping,
         rate,
-        _filter_step(target.command_filter, options.rate_hz),
+        *_sidecar_filter(bag.meta, target, options.rate_hz),
     )
     gains = Gains(bag.rotational_stiffness, bag.rotational_damping)
     damping = bag.meta.get("damping", {}) if isinstance(bag.meta.get("damping"), dict) else {}
@@ -458,6 +460,36 @@ def _sidecar_target(meta: object, fallback: str) -> Target:
     entry = meta.get("target") if isinstance(meta, dict) else None
     name = entry.get("name") if isinstance(entry, dict) else None
     return get_target(name if name in TARGETS else fallback)
+
+
+def _sidecar_filter(
+    meta: object, target: Target, tick_hz: float
+) -> tuple[float, np.ndarray | None]:
+    """The filter share per tick and the initial ``[K | D]`` the export's sidecar modelled
+    (its ``executed`` block: the filter as given to the export), else the target's."""
+    executed = meta.get("executed") if isinstance(meta, dict) else None
+    if not isinstance(executed, dict):
+        return _filter_step(target.command_filter, tick_hz), _initial_kd(
+            target.as_dict().get("initial_state")
+        )
+    f = executed.get("command_filter", {})
+    try:
+        command_filter = CommandFilter(float(f["step_per_tick"]), float(f["tick_hz"]), "sidecar")
+    except (KeyError, TypeError, ValueError):
+        command_filter = target.command_filter
+    return _filter_step(command_filter, tick_hz), _initial_kd(executed.get("initial_state"))
+
+
+def _initial_kd(state: object) -> np.ndarray | None:
+    """``[K | D]`` (3, 6) of an ``initial_state`` entry (isotropic values), or None."""
+    if not isinstance(state, dict):
+        return None
+    try:
+        k = float(state["stiffness_n_per_m"])
+        d = float(state["damping_n_s_per_m"])
+    except (KeyError, TypeError, ValueError):
+        return None
+    return np.hstack([k * np.eye(3), d * np.eye(3)])
 
 
 def _filter_step(command_filter, tick_hz: float) -> float:  # type: ignore[no-untyped-def]

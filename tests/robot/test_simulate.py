@@ -245,7 +245,9 @@ def test_simulating_a_bag_equals_simulating_its_npz(tmp_path, layout, ros):
         else rot_z(0.4) @ np.diag([250.0, 500.0, 800.0]) @ rot_z(0.4).T
     )
     path = constant(tmp_path / "p.h5", k)
-    bag = export(path, tmp_path / ("b.bag" if ros == 1 else "b"), layout=layout)
+    # Mayr's controller starts at 200 N/m: the export ramps from there (its sidecar says so)
+    ramp = {"ramp_in_s": 1.0} if layout == "mayr" else {}
+    bag = export(path, tmp_path / ("b.bag" if ros == 1 else "b"), layout=layout, **ramp)
     export(path, tmp_path / "e.npz")
     options = SimulateOptions(**FROZEN)
     a = simulate(tmp_path / "e.npz", options).frictionless.probes[0]
@@ -256,7 +258,7 @@ def test_simulating_a_bag_equals_simulating_its_npz(tmp_path, layout, ros):
 
 
 def test_a_franka_bag_is_refused_with_the_hint(tmp_path, wiggle):
-    path = constant(tmp_path / "p.h5", 500 * np.eye(3))
+    path = constant(tmp_path / "p.h5", 300 * np.eye(3))  # within franka's [0, 400] N/m
     bag = export(path, tmp_path / "f.bag", layout="franka")
     res = wiggle("simulate", bag)
     assert_one_line_error(res, "carries the pose only", "--target franka")
@@ -279,3 +281,20 @@ def test_robot_inertia_in_simulate_is_the_export_s_rule(tmp_path):
     assert a.damping["model"].startswith("double diagonalisation with the robot")
     with pytest.raises(InputError, match="an export carries its own damping"):
         simulate(npz, options)
+
+
+def test_a_mayr_bag_is_simulated_from_the_controller_s_initial_state(tmp_path):
+    """The sidecar's model starts Mayr's filter at 200 N/m: the simulation reads the same
+    start and the same filter from the bag's sidecar."""
+    from wiggle.export.bag_commands import read_bag_commands
+    from wiggle.export.targets import get_target
+    from wiggle.simulation import _sidecar_filter
+
+    path = constant(tmp_path / "p.h5", np.diag([250.0, 500.0, 800.0]))
+    bag = export(path, tmp_path / "m.bag", layout="mayr", ramp_in_s=1.0)
+    meta = read_bag_commands(bag).meta
+    step, initial = _sidecar_filter(meta, get_target("generic"), 1000.0)
+    np.testing.assert_array_equal(initial[:, :3], 200.0 * np.eye(3))
+    np.testing.assert_allclose(initial[:, 3:], 2.0 * np.sqrt(200.0) * np.eye(3), rtol=1e-15)
+    # tau 0.1 s, as the controller configuration beside the bag sets it: per 1 ms tick
+    assert step == pytest.approx(1.0 - np.exp(-1.0 / (0.1 * 1000.0)), rel=1e-9)

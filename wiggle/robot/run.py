@@ -39,6 +39,8 @@ class Commands:
     damping : (N, 3, 3) N s/m.
     rate_hz : the command rate, Hz.
     filter_step : the controller's per-tick filter share in (0, 1] (1: no filter).
+    initial_kd : (3, 6) ``[K | D]`` the controller holds when it starts, which its filter
+        moves from (None: the first command, as if it held it already).
     """
 
     t: np.ndarray
@@ -48,6 +50,7 @@ class Commands:
     damping: np.ndarray
     rate_hz: float
     filter_step: float = 1.0
+    initial_kd: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.t)
@@ -113,6 +116,11 @@ class RunResult:
     limit_margin_rad: np.ndarray
 
 
+def stacked_initial(kd: np.ndarray) -> np.ndarray:
+    """A C-contiguous float copy of an initial ``[K | D]`` (3, 6)."""
+    return np.ascontiguousarray(kd, dtype=float).copy()
+
+
 def wxyz(xyzw: np.ndarray) -> np.ndarray:
     """(…, 4) quaternions (x, y, z, w) -> (w, x, y, z)."""
     return np.concatenate([xyzw[..., 3:], xyzw[..., :3]], axis=-1)
@@ -149,8 +157,9 @@ def execute(
     kd = stacked(commands.stiffness, commands.damping)
     position = np.ascontiguousarray(commands.position, dtype=float)
     n, rate, a = len(commands), commands.rate_hz, commands.filter_step
-    # The executed values start at the first command (a controller started on the profile).
-    kd_run = kd[0].copy()
+    # The executed values start where the controller starts (its own state, else the first
+    # command), and its filter moves them from there.
+    kd_run = kd[0].copy() if commands.initial_kd is None else stacked_initial(commands.initial_kd)
     x_run, q_run = position[0].copy(), quat[0].copy()
     site, site_body = arm.site, int(m.site_bodyid[arm.site])
     # Pushes and windows as tick events, walked with a pointer each (they may overlap
