@@ -33,6 +33,18 @@ def warn(message: str) -> None:
     err.print(Text("warning: ", style="yellow") + Text(message))
 
 
+def wait_for_enter() -> None:
+    """Hold a web viewer's server until the user presses Enter (at once without a terminal:
+    nothing could press it)."""
+    import contextlib
+    import sys
+
+    if sys.stdin.isatty():
+        out.print("the web viewer keeps serving; press Enter to stop it", highlight=False)
+        with contextlib.suppress(EOFError):
+            input()
+
+
 def heading(text: str) -> None:
     """A bold line on stdout (a step of a longer job)."""
     out.print(Text(text, style="bold"))

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import contextlib
 import signal
-import sys
 from pathlib import Path
 
 import typer
@@ -17,7 +15,7 @@ from wiggle.files.parameters import load_params
 from wiggle.recorder import Recorder, RecordOptions, RecordSummary
 from wiggle.refine import Prior
 from wiggle.study.references import check_demonstrable, load_reference_set, shuffled
-from wiggle_cli.console import err, fail, out, progress_bar, warn
+from wiggle_cli.console import err, fail, out, progress_bar, wait_for_enter, warn
 from wiggle_cli.live_view import render_status
 
 
@@ -204,7 +202,7 @@ def run_record(
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
         if live_viewer is not None:
-            live_viewer.close(keep_serving=_wait_for_enter if viewer == "web" else None)
+            live_viewer.close(keep_serving=wait_for_enter if viewer == "web" else None)
             if viewer not in ("spawn", "web"):
                 out.print(
                     f"viewer recording: {viewer} (open it with: rerun {viewer})", highlight=False
@@ -219,28 +217,24 @@ def open_viewer(
     import numpy as np
 
     from wiggle.viewer.live import LiveViewer
+    from wiggle.viewer.scene import force_scale, workspace_geometry
 
     t_knots = getattr(traj, "t", None)
     path = getattr(traj, "position", None)
-    center = np.mean(path, axis=0) if path is not None else np.asarray(ee_m, dtype=float)
+    points = np.asarray(path if path is not None else [ee_m], dtype=float)
     reach = float(np.sqrt(2.0) * p.method.sigma_max_m)  # type: ignore[attr-defined]
+    view = workspace_geometry(points, p.device.rotation, p.device.scale)  # type: ignore[attr-defined]
     return LiveViewer(
         sink,
         t_knots,
         path,
-        center,
+        view,
         reach,
+        force_scale(p.haptic.force_max_n, reach),  # type: ignore[attr-defined]
         force=force,
         on_url=lambda url: out.print(f"web viewer: {url}", highlight=False, soft_wrap=True),
         robot=robot,
     )
-
-
-def _wait_for_enter() -> None:
-    if sys.stdin.isatty():
-        out.print("the web viewer keeps serving; press Enter to stop it", highlight=False)
-        with contextlib.suppress(EOFError, KeyboardInterrupt):
-            input()
 
 
 def print_summary(s: RecordSummary) -> None:

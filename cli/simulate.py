@@ -10,8 +10,8 @@ from rich.table import Table
 
 from wiggle.export.damping import DEFAULT_MASS_KG, DampingModel
 from wiggle.export.targets import TARGETS
-from wiggle.simulation import SimulateOptions, SimulationResult, simulate
-from wiggle_cli.console import err, out, progress_bar, warn
+from wiggle.simulation import SimulateOptions, SimulationResult, simulate, view_result
+from wiggle_cli.console import err, out, progress_bar, wait_for_enter, warn
 from wiggle_cli.options import comma_floats
 
 
@@ -46,7 +46,9 @@ def simulate_command(
         True, "--playing/--no-playing", help="Also probe while the profile plays."
     ),
     viewer: str | None = typer.Option(
-        None, "--viewer", help="The run in Rerun: FILE.rrd or spawn (the viewer extra)."
+        None,
+        "--viewer",
+        help="The run in Rerun: FILE.rrd, spawn, or web (served on 127.0.0.1; viewer extra).",
     ),
     picture: Path | None = typer.Option(
         None,
@@ -84,6 +86,15 @@ def simulate_command(
             source, options, output, force, lambda *_: bar.advance(task), picture, viewer
         )
     print_simulation(result)
+    if viewer == "web":
+        view_result(
+            result,
+            "web",
+            options,
+            force,
+            on_url=lambda url: out.print(f"web viewer: {url}", highlight=False, soft_wrap=True),
+            keep_serving=wait_for_enter,
+        )
     if not result.ok:
         err.print(
             f"error: {source}: realised stiffness misses the commanded by "

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from wiggle_cli.console import out, warn
+from wiggle_cli.console import out, wait_for_enter, warn
 from wiggle_cli.options import comma_floats
 
 
@@ -24,13 +24,28 @@ def view(
     at: str | None = typer.Option(
         None, "--at", help="Move the scene so the trajectory starts at x,y,z (m), as simulate --at."
     ),
+    web: bool = typer.Option(
+        False, "--web", help="Serve a web viewer on 127.0.0.1 instead of the native one."
+    ),
     force: bool = typer.Option(False, "--force", help="Overwrite an existing recording."),
 ) -> None:
     """Scrub through sessions and profiles in 3D: the ellipsoid along the trajectory, the
     marker and force, and each trial's ellipsoid at the press over its reference."""
     from wiggle.viewer.replay import view_files
 
+    if web and output is not None:
+        raise typer.BadParameter("give -o (a recording) or --web, not both", param_hint="--web")
     at_m = None if at is None else comma_floats(at, "x,y,z", "--at", 3)
-    view_files(files, output, every, force, on_warning=warn, robot=robot, at_m=at_m)  # type: ignore[arg-type]
+    view_files(
+        files,
+        "web" if web else output,
+        every,
+        force,
+        on_warning=warn,
+        robot=robot,
+        at_m=at_m,  # type: ignore[arg-type]
+        on_url=lambda url: out.print(f"web viewer: {url}", highlight=False, soft_wrap=True),
+        keep_serving=wait_for_enter,
+    )
     if output is not None:
         out.print(f"wrote {output} (open it with: rerun {output})", highlight=False, soft_wrap=True)

@@ -130,7 +130,8 @@ class LoopFrame:
     trial, trials_total : as in :class:`LiveStatus`.
     reference_axes, reference_frame : the presented reference, or None.
     size_accuracy, orientation_accuracy : live accuracies, %, or None.
-    event : ``"trial 2 start (ref-id)"`` on the tick a trial starts or ends, else None.
+    event : what happened on this tick, one line per event (``"trial 2 start: ref-id"``,
+        ``"trial 1 done: size 92.1 %, orientation 97.0 % (live)"``), else None.
     """
 
     t: float
@@ -485,15 +486,20 @@ class Recorder:
                 pressed = bool(sample.buttons & BUTTON_DONE)
                 event = None
                 if k == 0 and refs:
-                    event = f"trial 1 start ({refs[0].id})"
+                    event = f"trial 1 start: {refs[0].id}"
                 if pressed and not prev_pressed and refs:
                     writer.add_event(t, "trial_end", trial, refs[trial].id)
-                    event = f"trial {trial + 1} end ({refs[trial].id})"
+                    # One line per event, the numbers first (a narrow log keeps them).
+                    event = f"trial {trial + 1} done" + (
+                        f": size {s_acc:.1f} %, orientation {o_acc:.1f} % (live)"
+                        if s_acc is not None and o_acc is not None
+                        else ""
+                    )
                     trials_completed += 1
                     trial += 1
                     if trial < len(refs):
                         writer.add_event(t, "trial_start", trial, refs[trial].id)
-                        event += f"; trial {trial + 1} start ({refs[trial].id})"
+                        event += f"\ntrial {trial + 1} start: {refs[trial].id}"
                 prev_pressed = pressed
                 if on_frame is not None:
                     on_frame(

@@ -230,7 +230,8 @@ def simulate(
     ``picture``: a PNG of the arm at the first probe time, the commanded and the realised
     compliance ellipsoids at the tool and the next 3 s of the trajectory
     (:func:`wiggle.robot.picture.render_arm`). ``viewer``: the run in Rerun, a ``.rrd`` or
-    ``"spawn"`` (:func:`wiggle.viewer.simulation_view.view_simulation`; the viewer extra).
+    ``"spawn"`` (:func:`view_result`; the viewer extra); ``"web"`` is only checked here, the
+    caller shows it with :func:`view_result` once it has printed the result.
 
     Raises
     ------
@@ -287,25 +288,45 @@ def simulate(
     if picture is not None:
         _picture(arm, commands, path, cases[0], Path(picture), force)
         result = replace(result, picture=Path(picture))
-    if viewer is not None:
-        from wiggle.viewer.simulation_view import view_simulation
-
-        case = cases[0]
-        tr = case.trace
-        view_simulation(
-            viewer,
-            arm,
-            tr["t"],
-            tr["position"],
-            tr["commanded"],
-            tr["q"],
-            np.array([p.time_s for p in case.probes]),
-            np.array([p.commanded for p in case.probes]),
-            np.array([p.frozen for p in case.probes]),
-            options.probe_force_n,
-            force,
-        )
+    if viewer is not None and str(viewer) != "web":
+        view_result(result, viewer, options, force, arm=arm)
     return result
+
+
+def view_result(
+    result: SimulationResult,
+    sink: str | Path,
+    options: SimulateOptions,
+    force: bool = False,
+    arm: Arm | None = None,
+    on_url=None,  # type: ignore[no-untyped-def]
+    keep_serving=None,  # type: ignore[no-untyped-def]
+) -> None:
+    """The first case's run in Rerun (:func:`wiggle.viewer.simulation_view.view_simulation`):
+    a ``.rrd``, ``"spawn"``, or ``"web"`` (its URL to ``on_url``, served until
+    ``keep_serving`` returns). ``simulate(viewer=...)`` calls it for files and spawn; a
+    caller that prints the result first calls it itself for ``"web"``."""
+    from wiggle.viewer.simulation_view import view_simulation
+
+    if arm is None:
+        arm = load_arm(options.robot, friction=False, tool_offset_m=options.tool_offset_m)
+    case = result.cases[0]
+    tr = case.trace
+    view_simulation(
+        sink,
+        arm,
+        tr["t"],
+        tr["position"],
+        tr["commanded"],
+        tr["q"],
+        np.array([p.time_s for p in case.probes]),
+        np.array([p.commanded for p in case.probes]),
+        np.array([p.frozen for p in case.probes]),
+        options.probe_force_n,
+        force,
+        on_url=on_url,
+        keep_serving=keep_serving,
+    )
 
 
 def _picture(

@@ -215,7 +215,24 @@ def test_view_a_profile(recorded, tmp_path):
         i = int(np.searchsorted(prof.t, tr.t_end, side="right") - 1)
         np.testing.assert_allclose(row["Ellipsoids3D:half_sizes"][0], prof.axes[i], rtol=1e-6)
     texts = [" ".join(r["TextLog:text"]) for _, r in rows["/events"]]
-    assert sum("size accuracy" in x for x in texts) == len(prof.trials)
+    assert sum(" done: size " in x for x in texts) == len(prof.trials)
+    # no reference outlives its trial: the live one is cleared at the press, the press
+    # ellipsoids 2 s later or when the next trial starts
+    cleared = [w for w, r in rows["/world/reference"] if "Clear:is_recursive" in r]
+    np.testing.assert_allclose(cleared, [tr.t_end for tr in prof.trials], atol=1e-9)
+    press_cleared = [w for w, r in rows["/world/press"] if "Clear:is_recursive" in r]
+    starts = [tr.t_start for tr in prof.trials[1:]] + [np.inf]
+    np.testing.assert_allclose(
+        press_cleared,
+        [min(tr.t_end + 2.0, nxt) for tr, nxt in zip(prof.trials, starts, strict=True)],
+        atol=1e-9,
+    )
+    # the accuracy plot and the status are filled: the live accuracies inside each trial
+    size = [(w, r) for w, r in rows["/plots/accuracy/size"]]
+    assert size and all(
+        any(tr.t_start - 1e-9 <= w <= tr.t_end + 1e-9 for tr in prof.trials) for w, _ in size
+    )
+    assert len(rows["/status"]) >= 2 * len(prof.trials)
 
 
 def test_view_a_session_and_several_files(recorded, tmp_path):
@@ -231,6 +248,11 @@ def test_view_a_session_and_several_files(recorded, tmp_path):
     assert (
         "/world/s/marker" in rows and "/world/p/commanded" in rows and "/world/p/marker" not in rows
     )
+    # each file's series where the panels look (plots/<panel>/...), not beside them
+    for root in ("s", "p"):
+        assert f"/plots/principal/{root}/k1" in rows and f"/plots/diagonal/{root}/kxx" in rows
+        assert f"/events/{root}" in rows
+    assert "/plots/force/s" in rows and not any(k.startswith("/plots/s") for k in rows)
     again = subprocess.run(
         [WIGGLE, "view", recorded / "s.h5", "-o", out], capture_output=True, text=True
     )
@@ -280,7 +302,8 @@ def test_view_with_the_robot_draws_the_arm_on_the_pose(tmp_path):
     rows = read_rrd(out)
     links = [r for r in rows["/world/robot/links"] if r[0] is not None]
     ees = {round(r[0], 6): r[1] for r in rows["/world/ee"] if r[0] is not None}
-    assert len(links) >= 80  # 30 Hz over 3 s
+    # at most 30 Hz over 3 s: every 4th row of 100 Hz (25 Hz), the last too
+    assert 70 <= len(links) <= 91
     arm = load_arm("panda")
     tool_offset = arm.model.site_pos[arm.site][2]
     for when, cols in links[:: max(1, len(links) // 5)]:

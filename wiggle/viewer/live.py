@@ -13,9 +13,11 @@ and a thread holding the GIL keeps the loop waiting up to the interpreter's swit
 In another process that work has its own interpreter. A slow or closed viewer costs the loop
 nothing: the pipe fills, the sender waits, and the deque drops its oldest frames.
 
-Sinks: ``"spawn"`` (the native viewer), ``"web"`` (a web viewer served on 127.0.0.1 only by
-a ``rerun --serve-web --bind 127.0.0.1`` process; its URL is passed to ``on_url``), or a
-path ending in ``.rrd`` (a recording, written under a temporary name and renamed on close).
+Sinks: ``"spawn"`` (the native viewer, which stays open after the recording), ``"web"`` (a
+web viewer served on 127.0.0.1 only, ended with the recording; its URL is passed to
+``on_url``), or a path ending in ``.rrd`` (a recording, written under a temporary name and
+renamed on close). The processes are :mod:`wiggle.viewer.process`'s: no display, no start
+within its timeout, or a viewer gone is one line, never a hang.
 """
 
 from __future__ import annotations
@@ -23,11 +25,7 @@ from __future__ import annotations
 import collections
 import multiprocessing
 import os
-import socket
-import subprocess
-import sys
 import threading
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,6 +36,7 @@ import numpy as np
 from wiggle.errors import InputError
 from wiggle.files.output import check_output, temporary_beside
 from wiggle.viewer import ViewerUnavailable, require_rerun, scene
+from wiggle.viewer.process import RerunProcess, flush, serve_web, spawn_native
 
 #: 3D entities are sent at most this often per second of loop time, Hz.
 RATE_3D_HZ = 30.0
@@ -57,8 +56,9 @@ class ViewerConfig:
     tmp: str | None
     trajectory_t: np.ndarray | None
     trajectory: np.ndarray | None
-    center: np.ndarray
     max_distance_m: float
+    view: scene.ViewGeometry
+    force_scale_m_per_n: float
     robot: str | None = None
 
 
@@ -70,8 +70,9 @@ class LiveViewer:
     sink : ``"spawn"``, ``"web"`` or a ``.rrd`` path.
     trajectory_t, trajectory : (M,) s and (M, 3) m, the path the end-effector follows
         (None: a fixed point).
-    center : (3,) m, where the views look.
+    view : where the views look from and what they show (:class:`~wiggle.viewer.scene.ViewGeometry`).
     max_distance_m : the marker distance drawn fully red, m.
+    force_scale_m_per_n : the force arrow's length per newton, m/N.
     force : overwrite an existing ``.rrd``.
     on_url : called with the web viewer's URL (``"web"`` only).
     robot : an MJCF file or a shipped robot (``panda``): the arm drawn with its tool on the
@@ -90,8 +91,9 @@ class LiveViewer:
         sink: str,
         trajectory_t: np.ndarray | None,
         trajectory: np.ndarray | None,
-        center: np.ndarray,
+        view: scene.ViewGeometry,
         max_distance_m: float,
+        force_scale_m_per_n: float = scene.FORCE_SCALE,
         force: bool = False,
         on_url: Callable[[str], None] | None = None,
         robot: str | None = None,
@@ -114,8 +116,9 @@ class LiveViewer:
             None if self._tmp is None else str(self._tmp),
             trajectory_t,
             trajectory,
-            np.asarray(center, dtype=float),
             max_distance_m,
+            view,
+            force_scale_m_per_n,
             robot,
         )
         ctx = multiprocessing.get_context("spawn")  # no fork of a process with threads
@@ -200,30 +203,40 @@ class LiveViewer:
 
 
 def _serve(conn: Any, config: ViewerConfig) -> None:
-    """The viewer process: open the sink, then draw every batch until ``None`` comes."""
+    """The viewer process: open the sink, then draw every batch until ``None`` comes.
+
+    The web viewer's server ends with it; the native viewer's window stays open for the
+    operator (a viewer of their own), unless it failed."""
     server = None
     try:
         writer = _SceneWriter(config)
         server = writer.server
         conn.send(("ready", writer.url))
-    except Exception as exc:  # reported to the parent as one line
+    except ViewerUnavailable as exc:  # reported to the parent as one line
+        conn.send(("error", str(exc)))
+        return
+    except Exception as exc:
         conn.send(("error", f"cannot start the Rerun viewer ({exc})"))
         return
+    ok = False
     try:
         while True:
             try:
                 batch = conn.recv()
             except EOFError:
-                break
+                break  # the recorder is gone: stop serving
             if batch is None:
                 break
             writer.draw(batch)
-        writer.rec.flush()
+        flush(writer.rec)
         writer.rec.disconnect()
+        ok = True
         conn.send(("done", None))
+    except (BrokenPipeError, OSError, ViewerUnavailable):
+        pass
     finally:
-        if server is not None:
-            server.terminate()
+        if server is not None and (config.sink == "web" or not ok):
+            server.stop()
 
 
 class _SceneWriter:
@@ -233,19 +246,20 @@ class _SceneWriter:
         rr = require_rerun()
         self.rr = rr
         self.config = config
-        self.server: subprocess.Popen[bytes] | None = None
+        self.server: RerunProcess | None = None
         self.url = ""
         self.rec = rr.RecordingStream("wiggle", make_default=False)
-        bp = scene.blueprint(rr, config.center, config.max_distance_m)
+        bp = scene.blueprint(rr, config.view)
         if config.sink == "spawn":
-            self.rec.spawn(default_blueprint=bp)
+            self.server = spawn_native(self.rec, bp)
         elif config.sink == "web":
-            self._serve_web(bp)
+            self.server, self.url = serve_web(self.rec, bp)
         else:
             assert config.tmp is not None
             self.rec.save(config.tmp, default_blueprint=bp)
-        scene.log_static(rr, self.rec, config.trajectory)
+        scene.log_static(rr, self.rec, config.trajectory, config.view)
         self._next_3d_t = -np.inf
+        self._reference_shown = False
         self.arm = None
         if config.robot is not None:
             from wiggle.robot.model import load_arm
@@ -253,33 +267,6 @@ class _SceneWriter:
             self.arm = load_arm(config.robot)
             self._q = self.arm.ready
             self._reached = False
-
-    def _serve_web(self, bp: Any) -> None:
-        grpc, web = _free_port(), _free_port()
-        # The CLI's server binds where it is told: loopback only (the SDK's helpers bind to
-        # every interface).
-        self.server = subprocess.Popen(
-            [
-                *(sys.executable, "-m", "rerun", "--serve-web", "--bind", "127.0.0.1"),
-                *("--port", str(grpc), "--web-viewer-port", str(web)),
-            ],
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
-        deadline = time.monotonic() + 20.0
-        while time.monotonic() < deadline:
-            with socket.socket() as s:
-                if s.connect_ex(("127.0.0.1", grpc)) == 0:
-                    break
-            if self.server.poll() is not None:
-                raise RuntimeError("the web viewer server exited at start")
-            time.sleep(0.1)
-        else:
-            self.server.kill()
-            raise RuntimeError("the web viewer server did not start within 20 s")
-        proxy = f"rerun+http://127.0.0.1:{grpc}/proxy"
-        self.rec.connect_grpc(proxy, default_blueprint=bp)
-        self.url = f"http://127.0.0.1:{web}/?url={proxy}"
 
     def draw(self, frames: list[Any]) -> None:
         rr, rec = self.rr, self.rec
@@ -304,7 +291,8 @@ class _SceneWriter:
         for f in frames:
             if f.event:
                 rec.set_time(scene.TIMELINE, duration=f.t)
-                rec.log(scene.EVENTS, rr.TextLog(f.event))
+                for line in f.event.splitlines():
+                    rec.log(scene.EVENTS, rr.TextLog(line))
             # 3D at most RATE_3D_HZ per second of *loop* time (several per batch with --fast).
             if f.t >= self._next_3d_t:
                 self._next_3d_t = f.t + 1.0 / RATE_3D_HZ - 1e-9
@@ -321,10 +309,23 @@ class _SceneWriter:
                 [np.interp(ts, c.trajectory_t, c.trajectory[:, k]) for k in range(3)]
             )
         scene.log_pose(
-            rr, rec, f.ee, f.marker, f.axes, f.frame, c.max_distance_m, f.force_base, ahead
+            rr,
+            rec,
+            f.ee,
+            f.marker,
+            f.axes,
+            f.frame,
+            c.max_distance_m,
+            f.force_base,
+            ahead,
+            force_scale_m_per_n=c.force_scale_m_per_n,
         )
         if f.reference_axes is not None:
             scene.log_reference(rr, rec, f.ee, f.reference_axes, f.reference_frame)
+            self._reference_shown = True
+        elif self._reference_shown:  # between trials: no stale reference on screen
+            scene.clear(rr, rec, scene.REFERENCE)
+            self._reference_shown = False
         text = scene.status_text(f.trial, f.trials_total, f.size_accuracy, f.orientation_accuracy)
         rec.log(scene.STATUS, rr.TextDocument(text, media_type="text/markdown"))
         if self.arm is not None:
@@ -349,9 +350,3 @@ class _SceneWriter:
             return
         self._q, self._reached = q, True
         scene.log_arm(self.rr, self.rec, arm_shapes(self.arm, q))
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])

@@ -11,8 +11,11 @@ Entities (base frame, REP-103, z up, metres; quaternions x, y, z, w)::
                                             half sizes = compliance axes, rotation = the
                                             principal frame (columns in the order of the axes)
     world/reference          Ellipsoids3D   the trial's reference (wireframe, orange)
-    world/force              Arrows3D       the force felt on the device, base frame,
-                                            drawn at the end-effector, FORCE_SCALE m per N
+    world/force              Arrows3D       the force felt on the device, base frame, drawn
+                                            at the marker (where the hand feels it), scaled so
+                                            the device's largest force spans the reach
+    world/axes               Arrows3D       the base axes x, y, z, labelled, in a corner
+                                            of every view
     world/robot/links        Capsules3D     the arm's links at the end-effector's pose (with a
                                             robot model: ``--robot``)
     world/robot/hand         Boxes3D        its hand
@@ -26,10 +29,21 @@ Entities (base frame, REP-103, z up, metres; quaternions x, y, z, w)::
 The marker colour follows the paper (III-B): green at the end-effector, red at the distance
 that commands the whole stiffness range, ``sqrt(2) sigma_max`` (a sinusoid's amplitude for a
 standard deviation of sigma_max).
+
+Every view looks from the operator's side (:class:`ViewGeometry`): the device's right, up and
+toward-the-user axes (OpenHaptics: x right, y up, z toward the user) mapped into the base
+frame by the parameters' device-to-base rotation, so that the stylus moved left moves the
+marker left in every pane. The views are fitted to the workspace (the trajectory and as far
+as the marker can go), and each names the base axes along its right and up.
+
+Colours are chosen so that nothing hides another cue: the commanded ellipsoid is a blue
+wireframe over a faint fill (a marker inside keeps its own colour), the path ahead is
+yellow, the reference orange, the force magenta, a trial's press ellipsoid white.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from types import ModuleType
 from typing import Any
 
@@ -53,12 +67,79 @@ DIAGONAL = ("plots/diagonal/kxx", "plots/diagonal/kyy", "plots/diagonal/kzz")
 FORCE_NORM = "plots/force"
 ACCURACY = ("plots/accuracy/size", "plots/accuracy/orientation")
 
-#: Arrow length per newton of force, m/N (a Touch's 0.88 N is 0.18 m long).
+AXES = "world/axes"
+PRESS_COMMANDED = "world/press/commanded"
+PRESS_REFERENCE = "world/press/reference"
+
+#: Arrow length per newton of force when nothing else is known, m/N.
 FORCE_SCALE = 0.2
 GREEN = np.array([0, 200, 0])
 RED = np.array([220, 0, 0])
-COMMANDED_RGBA = (70, 130, 230, 110)
+COMMANDED_RGBA = (70, 130, 230, 255)
+COMMANDED_FILL_RGBA = (70, 130, 230, 40)
 REFERENCE_RGBA = (255, 150, 0, 255)
+PRESS_RGBA = (240, 240, 240, 255)
+AHEAD_RGB = (255, 220, 0)
+FORCE_RGB = (230, 0, 230)
+#: The operator's device axes in the device frame (OpenHaptics: x right, y up, z toward the
+#: user).
+DEVICE_RIGHT, DEVICE_UP, DEVICE_TOWARD_USER = np.eye(3)
+#: Half the diagonal of a Touch's usable workspace (160 x 120 x 70 mm), m: how far the stylus
+#: can move from its centre when the device does not say.
+DEVICE_REACH_M = 0.106
+
+
+@dataclass(frozen=True)
+class ViewGeometry:
+    """Where the views look and from where.
+
+    Attributes
+    ----------
+    center : (3,) m, base frame, what every view looks at.
+    half_extent_m : how far from the centre each view shows at least, m.
+    device_to_base : (3, 3) the parameters' device-to-base rotation (row-major).
+    """
+
+    center: np.ndarray
+    half_extent_m: float
+    device_to_base: np.ndarray = field(default_factory=lambda: np.eye(3))
+
+    @property
+    def right(self) -> np.ndarray:
+        """The operator's right in the base frame, (3,)."""
+        return np.asarray(self.device_to_base) @ DEVICE_RIGHT
+
+    @property
+    def up(self) -> np.ndarray:
+        """The operator's up in the base frame, (3,)."""
+        return np.asarray(self.device_to_base) @ DEVICE_UP
+
+    @property
+    def toward_operator(self) -> np.ndarray:
+        """From the scene toward the operator, base frame, (3,)."""
+        return np.asarray(self.device_to_base) @ DEVICE_TOWARD_USER
+
+
+def workspace_geometry(
+    points: np.ndarray,
+    device_to_base: np.ndarray,
+    scale: float,
+    device_reach_m: float = DEVICE_REACH_M,
+    margin: float = 1.1,
+) -> ViewGeometry:
+    """The geometry that shows ``points`` (M, 3) m (the trajectory, or every marker and
+    end-effector position of a recording) and the marker as far as the device can take it
+    from them (``scale`` marker metres per device metre)."""
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    center = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+    half = float(np.linalg.norm(pts - center, axis=1).max()) + scale * device_reach_m
+    return ViewGeometry(center, max(margin * half, 0.1), np.asarray(device_to_base, dtype=float))
+
+
+def axis_name(v: np.ndarray) -> str:
+    """The base axis nearest a unit vector, signed: ``"+x"``, ``"-y"``."""
+    k = int(np.argmax(np.abs(v)))
+    return ("+" if v[k] > 0 else "-") + "xyz"[k]
 
 
 def marker_color(distance_m: float, max_distance_m: float) -> tuple[int, int, int]:
@@ -73,9 +154,32 @@ def frame_quaternion(frame: np.ndarray) -> np.ndarray:
     return quaternion_from_matrix(np.asarray(frame, dtype=float)[None])[0]
 
 
-def log_static(rr: ModuleType, rec: Any, trajectory: np.ndarray | None) -> None:
-    """Conventions and the whole trajectory, once."""
+def log_axes(rr: ModuleType, rec: Any, geometry: ViewGeometry) -> None:
+    """The base axes, labelled, in the lower left corner of every view (static)."""
+    g = geometry
+    h = g.half_extent_m
+    origin = g.center + 0.75 * h * (-g.right - g.up - (-g.toward_operator))
+    rec.log(
+        AXES,
+        rr.Arrows3D(
+            origins=[origin] * 3,
+            vectors=0.2 * h * np.eye(3),
+            colors=[(230, 60, 60), (60, 200, 60), (70, 110, 255)],
+            labels=["x", "y", "z"],
+            show_labels=True,
+            radii=0.004 * h,
+        ),
+        static=True,
+    )
+
+
+def log_static(
+    rr: ModuleType, rec: Any, trajectory: np.ndarray | None, geometry: ViewGeometry | None = None
+) -> None:
+    """Conventions, the axes and the whole trajectory, once."""
     rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    if geometry is not None:
+        log_axes(rr, rec, geometry)
     if trajectory is not None and len(trajectory) > 1:
         rec.log(
             TRAJECTORY,
@@ -85,14 +189,18 @@ def log_static(rr: ModuleType, rec: Any, trajectory: np.ndarray | None) -> None:
 
 
 def entity(root: str, path: str) -> str:
-    """``path`` under ``root`` (a file's name when several share a recording):
-    ``world/<root>/...`` for 3D entities, ``<head>/<root>/...`` for the others."""
-    if not root:
+    """``path`` under ``root`` (a file's name when several share a recording), where the
+    view showing ``path`` still finds it: ``world/<root>/...`` in 3D,
+    ``plots/<panel>/<root>/<series>`` in the panel's plot, ``events/<root>`` in the log;
+    the status is shared."""
+    if not root or path == STATUS:
         return path
     if path.startswith("world/"):
         return f"world/{root}/{path[6:]}"
-    head, _, tail = path.partition("/")
-    return f"{head}/{root}/{tail}" if tail else f"{path}/{root}"
+    parts = path.split("/")
+    if parts[0] == "plots" and len(parts) >= 3:
+        return "/".join([*parts[:2], root, *parts[2:]])
+    return f"{path}/{root}"
 
 
 def ellipsoids(
@@ -101,15 +209,20 @@ def ellipsoids(
     quaternions: np.ndarray,
     centers: np.ndarray,
     reference: bool = False,
+    rgba: tuple[int, int, int, int] | None = None,
+    solid: bool = False,
 ) -> Any:
-    """(K, 3) half sizes, (K, 4) quaternions (x, y, z, w), (K, 3) centres: commanded ones
-    solid and blue, references as an orange wireframe."""
+    """(K, 3) half sizes, (K, 4) quaternions (x, y, z, w), (K, 3) centres, as a wireframe:
+    commanded blue, references orange (``rgba`` overrides); ``solid`` for the faint fill."""
+    color = rgba or (REFERENCE_RGBA if reference else COMMANDED_RGBA)
+    scale = float(np.max(axes)) if np.size(axes) else 0.1
     return rr.Ellipsoids3D(
         half_sizes=axes,
         quaternions=quaternions,
         centers=centers,
-        colors=[REFERENCE_RGBA if reference else COMMANDED_RGBA],
-        fill_mode="MajorWireframe" if reference else "Solid",
+        colors=[color],
+        fill_mode="Solid" if solid else "MajorWireframe",
+        line_radii=None if solid else max(0.0015, 0.008 * scale),
     )
 
 
@@ -124,28 +237,44 @@ def log_pose(
     force_base: np.ndarray | None = None,
     ahead: np.ndarray | None = None,
     root: str = "",
+    force_scale_m_per_n: float = FORCE_SCALE,
 ) -> None:
-    """The 3D state at the current time: ellipsoid, end-effector, marker, force, path ahead."""
+    """The 3D state at the current time: ellipsoid, end-effector, marker, force, path ahead.
+
+    Sizes follow ``max_distance_m`` (the reach), so every cue reads at any scale; the force
+    arrow starts at the marker, ``force_scale_m_per_n`` m per N."""
     at = lambda path: entity(root, path)  # noqa: E731
-    rec.log(at(COMMANDED), ellipsoids(rr, [axes], [frame_quaternion(frame)], [ee]))
-    rec.log(at(EE), rr.Points3D([ee], radii=0.01, colors=[(40, 40, 40)]))
+    q = [frame_quaternion(frame)]
+    rec.log(at(COMMANDED), ellipsoids(rr, [axes], q, [ee]))
+    rec.log(
+        at(COMMANDED + "/fill"),
+        ellipsoids(rr, [axes], q, [ee], rgba=COMMANDED_FILL_RGBA, solid=True),
+    )
+    r = max(max_distance_m, 0.05)
+    rec.log(at(EE), rr.Points3D([ee], radii=0.03 * r, colors=[(40, 40, 40)]))
     if marker is not None:
         distance = float(np.linalg.norm(marker - ee))
         rec.log(
             at(MARKER),
-            rr.Points3D([marker], radii=0.02, colors=[marker_color(distance, max_distance_m)]),
+            rr.Points3D([marker], radii=0.06 * r, colors=[marker_color(distance, max_distance_m)]),
         )
         rec.log(
             at(PERTURBATION),
-            rr.LineStrips3D([[ee, marker]], colors=[(120, 120, 120)], radii=0.002),
+            rr.LineStrips3D([[ee, marker]], colors=[(150, 150, 150)], radii=0.006 * r),
         )
     if force_base is not None:
+        origin = marker if marker is not None else ee
         rec.log(
             at(FORCE),
-            rr.Arrows3D(vectors=[force_base * FORCE_SCALE], origins=[ee], colors=[(200, 0, 200)]),
+            rr.Arrows3D(
+                vectors=[force_base * force_scale_m_per_n],
+                origins=[origin],
+                colors=[FORCE_RGB],
+                radii=0.012 * r,
+            ),
         )
     if ahead is not None and len(ahead) > 1:
-        rec.log(at(AHEAD), rr.LineStrips3D([ahead], colors=[(40, 110, 255)], radii=0.004))
+        rec.log(at(AHEAD), rr.LineStrips3D([ahead], colors=[AHEAD_RGB], radii=0.012 * r))
 
 
 ROBOT_LINKS = "world/robot/links"
@@ -190,6 +319,11 @@ def log_reference(
     rec.log(path, ellipsoids(rr, [axes], [frame_quaternion(frame)], [center], reference=True))
 
 
+def clear(rr: ModuleType, rec: Any, path: str) -> None:
+    """Take ``path`` and what is under it off the screen from the current time on."""
+    rec.log(path, rr.Clear(recursive=True))
+
+
 def status_text(trial: int, trials: int, size_acc: float | None, orient_acc: float | None) -> str:
     """The status panel's markdown."""
     lines = [f"**trial {trial + 1} of {trials}**" if trials else "**free demonstration**"]
@@ -211,37 +345,62 @@ def send_series(rr: ModuleType, rec: Any, t: np.ndarray, columns: dict[str, np.n
         )
 
 
-def blueprint(rr: ModuleType, center: np.ndarray, reach_m: float) -> Any:
-    """The paper's screen: a 3D view, a top-down view of the horizontal (x-y) plane and a
-    front view of the vertical (y-z) plane, with the time series below."""
+def force_scale(max_force_n: float, reach_m: float) -> float:
+    """m per N: the device's largest force drawn as long as the reach (the marker distance
+    that commands the whole range)."""
+    return reach_m / max_force_n if max_force_n > 0 else FORCE_SCALE
+
+
+def blueprint(rr: ModuleType, geometry: ViewGeometry) -> Any:
+    """The paper's screen, every view from the operator's side: a 3D view, the operator's
+    view (front) and the view from above, with the time series, the status and the trials
+    log below."""
     import rerun.blueprint as rrb
 
-    c = np.asarray(center, dtype=float)
-    d = max(reach_m, 0.1) * 3.0
-    top = rrb.EyeControls3D(
-        position=c + np.array([0.0, 0.0, d]), look_target=c, eye_up=[1.0, 0.0, 0.0]
+    g = geometry
+    c = np.asarray(g.center, dtype=float)
+    # A camera this far shows the half extent with room to spare in Rerun's default field
+    # of view (measured on its headless renderer).
+    d = 2.6 * g.half_extent_m
+    toward, up, right = g.toward_operator, g.up, g.right
+    oblique = toward + 0.6 * up - 0.35 * right
+    eye3d = rrb.EyeControls3D(
+        position=c + 1.15 * d * oblique / np.linalg.norm(oblique), look_target=c, eye_up=up
     )
-    front = rrb.EyeControls3D(
-        position=c + np.array([d, 0.0, 0.0]), look_target=c, eye_up=[0.0, 0.0, 1.0]
+    front = rrb.EyeControls3D(position=c + d * toward, look_target=c, eye_up=up)
+    above = rrb.EyeControls3D(position=c + d * up, look_target=c, eye_up=-toward)
+    r, u_front, u_above = axis_name(right), axis_name(up), axis_name(-toward)
+    log_columns = rrb.TextLogColumns(
+        text_log_columns=[
+            rrb.components.TextLogColumn("EntityPath", visible=False),
+            rrb.components.TextLogColumn("LogLevel", visible=False),
+            rrb.components.TextLogColumn("Body"),
+        ]
     )
     return rrb.Blueprint(
         rrb.Vertical(
             rrb.Horizontal(
-                rrb.Spatial3DView(origin="world", name="3D"),
+                rrb.Spatial3DView(origin="world", name="3D (operator's side)", eye_controls=eye3d),
                 rrb.Spatial3DView(
-                    origin="world", name="top (horizontal plane x-y)", eye_controls=top
+                    origin="world",
+                    name=f"operator's view (right {r}, up {u_front})",
+                    eye_controls=front,
                 ),
                 rrb.Spatial3DView(
-                    origin="world", name="front (vertical plane y-z)", eye_controls=front
+                    origin="world", name=f"from above (right {r}, up {u_above})", eye_controls=above
                 ),
-                rrb.TextDocumentView(origin=STATUS, name="status"),
             ),
             rrb.Horizontal(
                 rrb.TimeSeriesView(origin="plots/principal", name="principal stiffness (N/m)"),
                 rrb.TimeSeriesView(origin="plots/diagonal", name="diagonal of K (N/m)"),
                 rrb.TimeSeriesView(origin="plots/accuracy", name="accuracy (%)"),
                 rrb.TimeSeriesView(origin=FORCE_NORM, name="force (N)"),
-                rrb.TextLogView(origin=EVENTS, name="trials"),
+                rrb.Vertical(
+                    rrb.TextDocumentView(origin=STATUS, name="status"),
+                    rrb.TextLogView(origin=EVENTS, name="trials", columns=log_columns),
+                    row_shares=[1, 3],
+                ),
+                column_shares=[1, 1, 1, 1, 1.6],
             ),
             row_shares=[3, 2],
         ),

@@ -18,6 +18,7 @@ Conventions: SI units, base frame; quaternions (x, y, z, w).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -43,8 +44,11 @@ def view_simulation(
     k_realised: np.ndarray,
     force_n: float,
     force: bool = False,
+    on_url: Callable[[str], None] | None = None,
+    keep_serving: Callable[[], None] | None = None,
 ) -> None:
-    """Log a run into ``sink`` (a ``.rrd``, or ``"spawn"`` for the native viewer).
+    """Log a run into ``sink``: a ``.rrd``, ``"spawn"`` (the native viewer) or ``"web"`` (a
+    web viewer on 127.0.0.1, its URL to ``on_url``, served until ``keep_serving`` returns).
 
     Parameters
     ----------
@@ -59,7 +63,7 @@ def view_simulation(
 
     rr = require_rerun()
     rec = rr.RecordingStream("wiggle-simulate", make_default=False)
-    with recording(rec, sink, force):
+    with recording(rec, sink, force, on_url=on_url, keep_serving=keep_serving):
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         rec.log(
             "world/tool_path",
