@@ -230,7 +230,7 @@ def open_viewer(
         path,
         view,
         reach,
-        force_scale(p.haptic.force_max_n, reach),  # type: ignore[attr-defined]
+        force_scale(p.haptic.force_max_n, view.half_extent_m),  # type: ignore[attr-defined]
         force=force,
         on_url=lambda url: out.print(f"web viewer: {url}", highlight=False, soft_wrap=True),
         robot=robot,

@@ -26,7 +26,7 @@ from wiggle.study.references import load_reference_set
 rerun = pytest.importorskip("rerun")
 
 WIGGLE = str(Path(sys.executable).parent / "wiggle")
-GREEN, RED = np.array([0, 200, 0]), np.array([220, 0, 0])
+GREEN, YELLOW, RED = np.array([0, 210, 0]), np.array([230, 210, 0]), np.array([230, 0, 0])
 
 
 def read_rrd(path: Path) -> dict[str, list[tuple[float | None, dict]]]:
@@ -58,8 +58,11 @@ def rgb(packed: int) -> np.ndarray:
 
 
 def expected_color(distance: float, reach: float) -> np.ndarray:
+    """Green, yellow halfway, red at the reach: two straight blends."""
     u = min(distance / reach, 1.0)
-    return np.rint((1 - u) * GREEN + u * RED)
+    if u <= 0.5:
+        return np.rint(GREEN + 2 * u * (YELLOW - GREEN))
+    return np.rint(YELLOW + (2 * u - 1) * (RED - YELLOW))
 
 
 @pytest.fixture(scope="module")
@@ -157,9 +160,11 @@ def test_marker_colour_near_and_far(recorded):
 def test_marker_colour_rule():
     from wiggle.viewer.scene import marker_color
 
-    assert marker_color(0.0, 0.5) == (0, 200, 0)
-    assert marker_color(0.5, 0.5) == (220, 0, 0) == marker_color(2.0, 0.5)
-    assert marker_color(0.25, 0.5) == (110, 100, 0)
+    assert marker_color(0.0, 0.5) == (0, 210, 0)
+    assert marker_color(0.5, 0.5) == (230, 0, 0) == marker_color(2.0, 0.5)
+    assert marker_color(0.25, 0.5) == (230, 210, 0)  # yellow halfway
+    assert marker_color(0.125, 0.5) == (115, 210, 0)
+    assert marker_color(0.375, 0.5) == (230, 105, 0)
 
 
 def test_live_reference_of_each_trial(recorded):

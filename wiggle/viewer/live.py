@@ -319,9 +319,11 @@ class _SceneWriter:
             f.force_base,
             ahead,
             force_scale_m_per_n=c.force_scale_m_per_n,
+            view_m=c.view.half_extent_m,
         )
         if f.reference_axes is not None:
-            scene.log_reference(rr, rec, f.ee, f.reference_axes, f.reference_frame)
+            line = 0.004 * c.view.half_extent_m
+            scene.log_reference(rr, rec, f.ee, f.reference_axes, f.reference_frame, line_m=line)
             self._reference_shown = True
         elif self._reference_shown:  # between trials: no stale reference on screen
             scene.clear(rr, rec, scene.REFERENCE)

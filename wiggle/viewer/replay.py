@@ -94,7 +94,8 @@ def view_files(
         scene.log_static(rr, rec, None, geometry)
         for k, item in enumerate(loaded):
             root = item.path.stem if len(loaded) > 1 else ""
-            _log_item(rr, rec, item, root, every_s, on_warning, arms[k] if arms else None)
+            arm = arms[k] if arms else None
+            _log_item(rr, rec, item, root, every_s, on_warning, geometry, arm)
 
 
 class _Loaded:
@@ -173,6 +174,7 @@ def _log_item(
     root: str,
     every_s: float | None,
     on_warning: Callable[[str], None] | None,
+    view: scene.ViewGeometry,
     arm_path: tuple[Any, dict[int, np.ndarray]] | None = None,
 ) -> None:
     from scipy.spatial.transform import Rotation
@@ -203,7 +205,8 @@ def _log_item(
     # 3D: at most RATE_3D_HZ per second of recording time.
     if arm_path is not None:
         from wiggle.robot.shapes import arm_shapes
-    scale = scene.force_scale(item.params.haptic.force_max_n, item.reach_m)
+    view_m = view.half_extent_m
+    scale = scene.force_scale(item.params.haptic.force_max_n, view_m)
     for i in _frame_times(item):
         rec.set_time(scene.TIMELINE, duration=float(t[i]))
         marker = s.samples.marker[i] + off if s is not None else None
@@ -219,6 +222,7 @@ def _log_item(
             force,
             root=root,
             force_scale_m_per_n=scale,
+            view_m=view_m,
         )
         if arm_path is not None:
             scene.log_arm(rr, rec, arm_shapes(arm_path[0], arm_path[1][int(i)]), root)
@@ -236,10 +240,10 @@ def _log_item(
             ),
             static=True,
         )
-    _log_trials(rr, rec, item, root, on_warning)
+    _log_trials(rr, rec, item, root, on_warning, 0.004 * view.half_extent_m)
 
 
-def _log_trials(rr, rec, item: _Loaded, root: str, on_warning) -> None:  # type: ignore[no-untyped-def]
+def _log_trials(rr, rec, item: _Loaded, root: str, on_warning, line_m: float) -> None:  # type: ignore[no-untyped-def]
     from scipy.spatial.transform import Rotation
 
     p = dataclasses.replace(item.profile, position=np.asarray(item.profile.position) + item.offset)
@@ -278,7 +282,9 @@ def _log_trials(rr, rec, item: _Loaded, root: str, on_warning) -> None:  # type:
         rec.log(
             scene.STATUS, rr.TextDocument(f"**{label}**\n\n{ref.id}", media_type="text/markdown")
         )
-        scene.log_reference(rr, rec, p.position[i0], ref.axes, ref.frame, at(scene.REFERENCE))
+        scene.log_reference(
+            rr, rec, p.position[i0], ref.axes, ref.frame, at(scene.REFERENCE), line_m
+        )
         # The live accuracies, as the operator saw them during the trial.
         rows = np.flatnonzero((t >= t_start) & (t <= stop) & np.asarray(p.valid, dtype=bool))
         if len(rows):
@@ -317,10 +323,17 @@ def _log_trials(rr, rec, item: _Loaded, root: str, on_warning) -> None:  # type:
         rec.log(
             at(scene.PRESS_COMMANDED),
             scene.ellipsoids(
-                rr, [p.axes[i]], [p.rotation[i]], [p.position[i]], rgba=scene.PRESS_RGBA
+                rr,
+                [p.axes[i]],
+                [p.rotation[i]],
+                [p.position[i]],
+                rgba=scene.PRESS_RGBA,
+                line_m=line_m,
             ),
         )
-        scene.log_reference(rr, rec, p.position[i], ref.axes, ref.frame, at(scene.PRESS_REFERENCE))
+        scene.log_reference(
+            rr, rec, p.position[i], ref.axes, ref.frame, at(scene.PRESS_REFERENCE), line_m
+        )
         rec.set_time(scene.TIMELINE, duration=float(min(stop + PRESS_HOLD_S, next_start)))
         scene.clear(rr, rec, at("world/press"))
 

@@ -26,7 +26,7 @@ Entities (base frame, REP-103, z up, metres; quaternions x, y, z, w)::
     plots/force              Scalars        |f|, N
     plots/accuracy/size, plots/accuracy/orientation   Scalars   %
 
-The marker colour follows the paper (III-B): green at the end-effector, red at the distance
+The marker colour follows the paper (III-B): green at the end-effector (through yellow) to red at the distance
 that commands the whole stiffness range, ``sqrt(2) sigma_max`` (a sinusoid's amplitude for a
 standard deviation of sigma_max).
 
@@ -37,8 +37,8 @@ marker left in every pane. The views are fitted to the workspace (the trajectory
 as the marker can go), and each names the base axes along its right and up.
 
 Colours are chosen so that nothing hides another cue: the commanded ellipsoid is a blue
-wireframe over a faint fill (a marker inside keeps its own colour), the path ahead is
-yellow, the reference orange, the force magenta, a trial's press ellipsoid white.
+wireframe (no fill: a translucent surface hid the marker inside it, or tinted it), the path
+ahead is yellow, the reference orange, the force magenta, a trial's press ellipsoid white.
 """
 
 from __future__ import annotations
@@ -73,10 +73,10 @@ PRESS_REFERENCE = "world/press/reference"
 
 #: Arrow length per newton of force when nothing else is known, m/N.
 FORCE_SCALE = 0.2
-GREEN = np.array([0, 200, 0])
-RED = np.array([220, 0, 0])
+GREEN = np.array([0, 210, 0])
+YELLOW = np.array([230, 210, 0])
+RED = np.array([230, 0, 0])
 COMMANDED_RGBA = (70, 130, 230, 255)
-COMMANDED_FILL_RGBA = (70, 130, 230, 40)
 REFERENCE_RGBA = (255, 150, 0, 255)
 PRESS_RGBA = (240, 240, 240, 255)
 AHEAD_RGB = (255, 220, 0)
@@ -143,10 +143,17 @@ def axis_name(v: np.ndarray) -> str:
 
 
 def marker_color(distance_m: float, max_distance_m: float) -> tuple[int, int, int]:
-    """Green at distance 0, red at ``max_distance_m`` and beyond, linear between (RGB)."""
+    """Green at distance 0, red at ``max_distance_m`` and beyond, through yellow halfway
+    (RGB): linear from green to yellow, then from yellow to red, so that the colour stays
+    bright all the way (a straight green-red blend is a dark olive halfway, lost on the
+    viewer's dark background)."""
     u = min(max(distance_m / max_distance_m, 0.0), 1.0) if max_distance_m > 0 else 1.0
-    rgb = np.rint((1.0 - u) * GREEN + u * RED).astype(int)
-    return (int(rgb[0]), int(rgb[1]), int(rgb[2]))
+    if u <= 0.5:
+        rgb = GREEN + 2.0 * u * (YELLOW - GREEN)
+    else:
+        rgb = YELLOW + (2.0 * u - 1.0) * (RED - YELLOW)
+    out = np.rint(rgb).astype(int)
+    return (int(out[0]), int(out[1]), int(out[2]))
 
 
 def frame_quaternion(frame: np.ndarray) -> np.ndarray:
@@ -164,7 +171,7 @@ def log_axes(rr: ModuleType, rec: Any, geometry: ViewGeometry) -> None:
         rr.Arrows3D(
             origins=[origin] * 3,
             vectors=0.2 * h * np.eye(3),
-            colors=[(230, 60, 60), (60, 200, 60), (70, 110, 255)],
+            colors=[(230, 60, 60), (60, 200, 60), (60, 90, 255)],
             labels=["x", "y", "z"],
             show_labels=True,
             radii=0.004 * h,
@@ -211,18 +218,21 @@ def ellipsoids(
     reference: bool = False,
     rgba: tuple[int, int, int, int] | None = None,
     solid: bool = False,
+    line_m: float | None = None,
 ) -> Any:
     """(K, 3) half sizes, (K, 4) quaternions (x, y, z, w), (K, 3) centres, as a wireframe:
-    commanded blue, references orange (``rgba`` overrides); ``solid`` for the faint fill."""
+    commanded blue, references orange (``rgba`` overrides), lines ``line_m`` m thick (default:
+    from the ellipsoid's size); ``solid`` for the faint fill."""
     color = rgba or (REFERENCE_RGBA if reference else COMMANDED_RGBA)
-    scale = float(np.max(axes)) if np.size(axes) else 0.1
+    if line_m is None:
+        line_m = max(0.0015, 0.008 * (float(np.max(axes)) if np.size(axes) else 0.1))
     return rr.Ellipsoids3D(
         half_sizes=axes,
         quaternions=quaternions,
         centers=centers,
         colors=[color],
         fill_mode="Solid" if solid else "MajorWireframe",
-        line_radii=None if solid else max(0.0015, 0.008 * scale),
+        line_radii=None if solid else line_m,
     )
 
 
@@ -238,25 +248,24 @@ def log_pose(
     ahead: np.ndarray | None = None,
     root: str = "",
     force_scale_m_per_n: float = FORCE_SCALE,
+    view_m: float | None = None,
 ) -> None:
     """The 3D state at the current time: ellipsoid, end-effector, marker, force, path ahead.
 
-    Sizes follow ``max_distance_m`` (the reach), so every cue reads at any scale; the force
-    arrow starts at the marker, ``force_scale_m_per_n`` m per N."""
+    Sizes follow ``view_m``, the views' half extent (default: the reach), so that every cue
+    keeps its size on screen whatever the workspace; the force arrow starts at the marker,
+    ``force_scale_m_per_n`` m per N."""
     at = lambda path: entity(root, path)  # noqa: E731
+    view = max(view_m if view_m is not None else max_distance_m, 0.05)
     q = [frame_quaternion(frame)]
-    rec.log(at(COMMANDED), ellipsoids(rr, [axes], q, [ee]))
-    rec.log(
-        at(COMMANDED + "/fill"),
-        ellipsoids(rr, [axes], q, [ee], rgba=COMMANDED_FILL_RGBA, solid=True),
-    )
-    r = max(max_distance_m, 0.05)
+    rec.log(at(COMMANDED), ellipsoids(rr, [axes], q, [ee], line_m=0.004 * view))
+    r = 0.4 * view  # the sizes below are shares of this
     rec.log(at(EE), rr.Points3D([ee], radii=0.03 * r, colors=[(40, 40, 40)]))
     if marker is not None:
         distance = float(np.linalg.norm(marker - ee))
         rec.log(
             at(MARKER),
-            rr.Points3D([marker], radii=0.06 * r, colors=[marker_color(distance, max_distance_m)]),
+            rr.Points3D([marker], radii=0.09 * r, colors=[marker_color(distance, max_distance_m)]),
         )
         rec.log(
             at(PERTURBATION),
@@ -314,9 +323,13 @@ def log_reference(
     axes: np.ndarray,
     frame: np.ndarray,
     path: str = REFERENCE,
+    line_m: float | None = None,
 ) -> None:
     """The reference ellipsoid, as a wireframe in its own colour."""
-    rec.log(path, ellipsoids(rr, [axes], [frame_quaternion(frame)], [center], reference=True))
+    rec.log(
+        path,
+        ellipsoids(rr, [axes], [frame_quaternion(frame)], [center], reference=True, line_m=line_m),
+    )
 
 
 def clear(rr: ModuleType, rec: Any, path: str) -> None:
@@ -345,10 +358,9 @@ def send_series(rr: ModuleType, rec: Any, t: np.ndarray, columns: dict[str, np.n
         )
 
 
-def force_scale(max_force_n: float, reach_m: float) -> float:
-    """m per N: the device's largest force drawn as long as the reach (the marker distance
-    that commands the whole range)."""
-    return reach_m / max_force_n if max_force_n > 0 else FORCE_SCALE
+def force_scale(max_force_n: float, view_m: float) -> float:
+    """m per N: the device's largest force drawn a third of the views' half extent long."""
+    return view_m / (3.0 * max_force_n) if max_force_n > 0 else FORCE_SCALE
 
 
 def blueprint(rr: ModuleType, geometry: ViewGeometry) -> Any:
