@@ -77,16 +77,16 @@ def main() -> None:
         np.savetxt(d / "arc.csv", traj, delimiter=",", header="t,x,y,z", comments="")
         live = d / "live.rrd"
         subprocess.run(
-            [WIGGLE, "record", "-o", d / "s.h5", "--fast", "--seed", "3"]
-            + ["--references", "icar2021", "--params", "study-icar2021", "--duration", "40"]
-            + ["--trajectory", d / "arc.csv", "--viewer", live],
+            [
+                *(WIGGLE, "record", "-o", d / "s.h5", "--fast", "--seed", "3"),
+                *("--references", "icar2021", "--params", "study-icar2021", "--duration", "40"),
+                *("--trajectory", d / "arc.csv", "--viewer", live),
+            ],
             check=True,
             capture_output=True,
         )
         replay = d / "replay.rrd"
-        subprocess.run(
-            [WIGGLE, "view", d / "s.h5", "-o", replay], check=True, capture_output=True
-        )
+        subprocess.run([WIGGLE, "view", d / "s.h5", "-o", replay], check=True, capture_output=True)
         args.out.mkdir(parents=True, exist_ok=True)
         screenshot(live, args.out / "live.png")
         screenshot(replay, args.out / "replay.png")

@@ -130,8 +130,10 @@ def test_no_panel_of_a_study_replay_is_empty(headless, tmp_path):
     write_csv(traj, "t,x,y,z", np.array([[0.0, 0.4, 0.0, 0.3], [12.0, 0.6, 0.1, 0.3]]))
     session = tmp_path / "s.h5"
     subprocess.run(
-        [WIGGLE, "record", "-o", session, "--fast", "--references", "icar2021"]
-        + ["--params", "study-icar2021", "--duration", "12", "--trajectory", traj],
+        [
+            *(WIGGLE, "record", "-o", session, "--fast", "--references", "icar2021"),
+            *("--params", "study-icar2021", "--duration", "12", "--trajectory", traj),
+        ],
         check=True,
         timeout=300,
         capture_output=True,
