@@ -96,6 +96,41 @@ def test_simulate_viewer_recording(tmp_path):
     np.testing.assert_allclose(sorted(real["Ellipsoids3D:half_sizes"][0]), realised, rtol=1e-6)
 
 
+def test_simulate_viewer_web_serves_on_loopback_until_done(tmp_path):
+    """``simulate --viewer web``: the run served on 127.0.0.1 while the caller holds it, the
+    server and its ports gone when it returns."""
+    pytest.importorskip("rerun")
+    import re
+    import socket
+
+    from wiggle.simulation import view_result
+
+    path = constant(tmp_path / "p.h5", np.diag([300.0, 600.0, 900.0]), seconds=1.0)
+    options = SimulateOptions(friction="off", playing=False, probe_at_s=(0.5,))
+    result = simulate(path, options)
+    urls, seen = [], []
+
+    def up(port: int) -> bool:
+        with socket.socket() as s:
+            s.settimeout(0.5)
+            return s.connect_ex(("127.0.0.1", port)) == 0
+
+    def ports() -> tuple[int, int]:
+        m = re.match(r"http://127\.0\.0\.1:(\d+)/\?url=rerun\+http://127\.0\.0\.1:(\d+)/", urls[0])
+        assert m, urls
+        return int(m.group(1)), int(m.group(2))
+
+    view_result(
+        result,
+        "web",
+        options,
+        on_url=urls.append,
+        keep_serving=lambda: seen.append(all(up(p) for p in ports())),
+    )
+    assert seen == [True]
+    assert not any(up(p) for p in ports())
+
+
 def test_picture_is_a_png_of_the_arm(tmp_path):
     """``--picture``: MuJoCo's offscreen renderer (EGL without a display), written as PNG."""
     import zlib
