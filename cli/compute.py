@@ -79,8 +79,10 @@ def _compute_many(
     force: bool,
     jobs: int | None,
 ) -> None:
-    if not out_dir.is_dir():
-        fail(f"{out_dir}: output directory does not exist")
+    if out_dir.exists() and not out_dir.is_dir():
+        fail(f"{out_dir}: is not a directory")
+    # Made here (its parents too), as the user asked for it; nothing else is created.
+    out_dir.mkdir(parents=True, exist_ok=True)
     try:
         with progress_bar("computing", enabled=True) as bar:
             task = bar.add_task("computing", total=len(inputs))

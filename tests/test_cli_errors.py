@@ -251,3 +251,51 @@ def test_usage_errors_exit_2(dirs, wiggle, args):
     assert res.returncode == 2, (res.stdout, res.stderr)
     assert "Traceback" not in res.stderr
     assert not (src / "p.h5").exists()
+
+
+def test_a_session_where_a_profile_is_expected_says_what_to_run(dirs, wiggle, session_file):
+    _, out = dirs
+    for args in (
+        ("export", session_file, "-o", out / "k.json"),
+        ("plot", "profile", session_file, "-o", out / "p.png"),
+    ):
+        res = wiggle(*args)
+        assert_one_line_error(res, str(session_file), "wiggle-session", "run `wiggle compute")
+    assert_nothing_written(out)
+
+
+def test_compute_names_a_profile_h5(dirs, wiggle):
+    src, out = dirs
+    csv = wiggle_session_csv(src / "s.csv", n=150)
+    for name in ("out.csv", "out.json", "profile"):
+        res = wiggle("compute", csv, "-o", out / name)
+        assert_one_line_error(res, str(out / name), "HDF5", ".h5", "export")
+    assert_nothing_written(out)
+    assert wiggle("compute", csv, "-o", out / "p.hdf5").returncode == 0
+
+
+def test_compute_out_dir_is_created(dirs, wiggle):
+    src, out = dirs
+    csv = wiggle_session_csv(src / "s.csv", n=150)
+    res = wiggle("compute", csv, "--out-dir", out / "study" / "profiles")
+    assert res.returncode == 0, res.stderr
+    assert [p.name for p in (out / "study" / "profiles").iterdir()] == ["s.profile.h5"]
+    (out / "file").write_text("x")
+    assert_one_line_error(wiggle("compute", csv, "--out-dir", out / "file"), "not a directory")
+
+
+def test_a_toml_given_as_a_session_is_named(dirs, wiggle):
+    src, out = dirs
+    for text in ("# my parameters\n[method]\nrate_hz = 100\n", "name = 'mine'\n[[reference]]\n"):
+        f = src / "p.csv"
+        f.write_text(text)
+        res = wiggle("compute", f, "-o", out / "p.h5")
+        assert_one_line_error(res, str(f), "is a TOML file", "--params")
+    assert_nothing_written(out)
+
+
+def test_a_folder_named_like_a_preset_does_not_hide_it(tmp_path, wiggle):
+    (tmp_path / "default").mkdir()
+    csv = wiggle_session_csv(tmp_path / "s.csv", n=150)
+    res = wiggle("compute", csv, "-o", tmp_path / "p.h5", "--params", "default", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr

@@ -93,6 +93,12 @@ def test_wheel_holds_every_module_and_preset(wheel):
     missing = [w for w in wanted if w not in names]
     assert not missing, missing
     assert not [n for n in names if n.startswith("cli/")], "no top-level cli package"
+    # the licence the metadata names ships with it, the same text as the repository's
+    (license_file,) = [n for n in names if n.endswith(".dist-info/licenses/LICENSE")]
+    text = zipfile.ZipFile(wheel).read(license_file).decode()
+    assert text == (REPO / "LICENSE").read_text() and text.startswith("MIT License")
+    (metadata,) = [n for n in names if n.endswith(".dist-info/METADATA")]
+    assert "License-Expression: MIT" in zipfile.ZipFile(wheel).read(metadata).decode()
 
 
 def test_installed_wheel_runs_from_any_directory(installed, tmp_path):

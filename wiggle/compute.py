@@ -85,6 +85,10 @@ class ComputeSummary:
     warnings: tuple[str, ...]
 
 
+#: What a profile may be named: it is HDF5 whatever it is called, so only HDF5's names.
+PROFILE_SUFFIXES = (".h5", ".hdf5")
+
+
 def compute_profile(
     input_path: str | Path,
     output_path: str | Path,
@@ -113,6 +117,12 @@ def compute_profile(
     InputError, OutputExistsError
     """
     input_path, output_path = Path(input_path), Path(output_path)
+    if output_path.suffix.lower() not in PROFILE_SUFFIXES:
+        raise InputError(
+            output_path,
+            "a profile is an HDF5 file: name it .h5 (a table for a controller: "
+            "`wiggle export PROFILE --format matrix -o FILE.csv`)",
+        )
     check_output(output_path, force, inputs=(input_path, getattr(trajectory, "path", None)))
     source, params = open_session_input(input_path, params, units, trajectory)
     try:

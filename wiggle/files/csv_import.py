@@ -19,6 +19,7 @@ Any other content is an :class:`~wiggle.errors.InputError` naming the line.
 from __future__ import annotations
 
 import io
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -77,6 +78,17 @@ def read_table(
         )
     header = [c.strip() for c in lines[header_idx].split(",")]
     where = f"line {header_idx + 1}"
+    first = lines[header_idx].strip()
+    if len(header) == 1 and (
+        (first.startswith("[") and first.endswith("]")) or re.match(r"^[A-Za-z_][\w.-]*\s*=", first)
+    ):
+        # "[method]" or "name = value": TOML (a parameter file or a reference set), not a table.
+        raise InputError(
+            path,
+            "is a TOML file (parameters or references?), not a CSV session: give it with "
+            "--params or --references, and the session as the input",
+            where,
+        )
     if len(set(header)) != len(header):
         raise InputError(path, f"duplicate column in header {header}", where)
     names = set(header) - set(optional)

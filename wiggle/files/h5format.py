@@ -83,8 +83,12 @@ def open_wiggle_file(path: str | Path, fmt: str, max_version: int) -> h5py.File:
     try:
         found = attr_str(f, "format")
         if found != fmt:
+            hint = WAY_FROM.get((found, fmt), "")
             raise InputError(
-                path, f"is a {found or 'non-wiggle'} file, expected {fmt}", "attribute format"
+                path,
+                f"is a {found or 'non-wiggle'} file, expected {fmt}"
+                + (f": {hint}" if hint else ""),
+                "attribute format",
             )
         version = attr_int(f, "format_version", path)
         if version is None or version > max_version:
@@ -105,6 +109,14 @@ def _reason(exc: Exception) -> str:
     if "(" in text:
         text = text[text.index("(") + 1 :].rstrip(")")
     return text.strip()
+
+
+#: What turns one wiggle file into the kind a command expected: (found, expected) -> hint.
+WAY_FROM = {
+    ("wiggle-session", "wiggle-profile"): "run `wiggle compute SESSION -o PROFILE.h5` first",
+    ("wiggle-profile", "wiggle-session"): "a profile is computed from a session; give the "
+    "session it names (`wiggle inspect PROFILE`)",
+}
 
 
 def input_file(path: str | Path, expected: str) -> Path:

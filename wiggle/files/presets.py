@@ -109,10 +109,13 @@ def resolve(spec: str | Path, kind: Kind | None = None) -> Path:
         when ``spec`` looks like a bare name and no preset (of ``kind``) has it.
     """
     path = Path(spec)
-    if path.exists():
-        return path
     text = str(spec)
-    if "/" in text or "\\" in text or path.suffix:
+    bare = not ("/" in text or "\\" in text or path.suffix)
+    # A folder of that name in the working directory does not hide the preset (a preset is a
+    # file; ``./default/`` next to the user's data must not stop ``--params default``).
+    if path.exists() and not (bare and path.is_dir()):
+        return path
+    if not bare:
         return path
     try:
         return find_preset(text, kind).path
