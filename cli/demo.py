@@ -26,10 +26,12 @@ from wiggle_cli.record import print_summary, run_record
 from wiggle_cli.score import condition_table
 
 STUDY_PARAMS = "study-icar2021"
+TRAJECTORY = "trajectory.csv"
 STUDY_REFERENCES = "icar2021"
 EXPORTED = "profile-principal-1khz.csv"
 COMPOSED = "composed-xz.profile.h5"
 OUTPUTS = (
+    TRAJECTORY,
     "references.toml",
     "session.h5",
     "profile.h5",
@@ -65,6 +67,26 @@ dof = 2
 """
 
 
+def demo_trajectory(duration_s: float = 300.0, knots: int = 61) -> str:
+    """The demo's end-effector path, as CSV (``t,x,y,z,qx,qy,qz,qw``; s, m, base frame;
+    quaternion x, y, z, w): a slow sweep across a Franka Panda's workspace in front of its
+    base (x 0.45 m, y ±0.15 m, z 0.35-0.40 m), the flange pointing down and turning ±0.3 rad
+    about the vertical with the sweep; held at its last point after ``duration_s``. So the
+    profile has a pose a robot can take, and exports to a controller with no placement."""
+    import numpy as np
+    from scipy.spatial.transform import Rotation
+
+    t = np.linspace(0.0, duration_s, knots)
+    phase = np.sin(2.0 * np.pi * t / 120.0)
+    position = np.column_stack(
+        [np.full_like(t, 0.45), 0.15 * phase, 0.375 + 0.025 * np.cos(2.0 * np.pi * t / 120.0)]
+    )
+    flange_down = Rotation.from_quat([1.0, 0.0, 0.0, 0.0])
+    q = (Rotation.from_rotvec(np.outer(0.3 * phase, [0.0, 0.0, 1.0])) * flange_down).as_quat()
+    rows = [",".join(f"{v:.9g}" for v in row) for row in np.column_stack([t, position, q])]
+    return "t,x,y,z,qx,qy,qz,qw\n" + "\n".join(rows) + "\n"
+
+
 def demo(
     directory: Path = typer.Argument(Path("wiggle-demo"), help="Directory for the demo's files."),
     seed: int = typer.Option(1, "--seed", help="Seed of the simulated operator and the order."),
@@ -92,15 +114,21 @@ def demo(
     ref_path = directory / "references.toml"
     with atomic_output(ref_path, force) as tmp:
         tmp.write_text(dump_reference_set(refs))
+    trajectory = directory / TRAJECTORY
+    with atomic_output(trajectory, force) as tmp:
+        tmp.write_text(demo_trajectory())
     session = directory / "session.h5"
-    heading(f"1. record {len(refs.references)} references with the simulated operator → {session}")
+    heading(
+        f"1. record {len(refs.references)} references with the simulated operator along "
+        f"{trajectory.name} → {session}"
+    )
     summary = run_record(
         session,
         "sim",
         STUDY_PARAMS,
         ref_path,
         seed,
-        None,
+        trajectory,
         f"sim-{seed}",
         None,
         True,

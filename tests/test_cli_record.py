@@ -208,7 +208,9 @@ def test_demo_runs_the_whole_pipeline(tmp_path):
     assert "per condition" in res.stdout and "1 DoF = 2 DoF" in res.stdout
     exported = tmp_path / "demo" / "profile-principal-1khz.csv"
     rows = np.loadtxt(exported, delimiter=",", skiprows=1)
-    assert rows.shape[1] == 14
+    # t, x, y, z, the pose's quaternion, the principal frame (4) and stiffness, damping (3+3)
+    assert exported.read_text().splitlines()[0].startswith("t,x,y,z,ee_qx,ee_qy,ee_qz,ee_qw,")
+    assert rows.shape[1] == 18
     np.testing.assert_allclose(np.diff(rows[:, 0]), 0.001, atol=1e-9)  # 1 kHz
     assert "margin" in res.stdout
     # 5: a 1-DoF x and a 1-DoF z demonstration composed into a 2-DoF profile, scored
@@ -228,6 +230,27 @@ def test_demo_runs_the_whole_pipeline(tmp_path):
         np.testing.assert_allclose(composed.covariance[i], sigma, rtol=1e-9, atol=1e-14)
     assert [tr.reference for tr in composed.trials] == ["xz-2dof"]
     assert "5.4 score the composition" in res.stdout and "2 DoF" in res.stdout.split("5.4")[1]
+    # The demo reaches a robot: its profile has a pose a Panda can take, flange down in
+    # front of its base, and exports to every layout with what each layout's checks ask
+    profile = read_profile(d / "profile.h5")
+    from scipy.spatial.transform import Rotation
+
+    tool_z = Rotation.from_quat(profile.orientation).as_matrix()[:, :, 2]
+    np.testing.assert_allclose(tool_z @ [0.0, 0.0, -1.0], 1.0, atol=1e-9)
+    assert 0.3 < profile.position[:, 0].min() and np.abs(profile.position[:, 1]).max() <= 0.15
+    from wiggle.export import ExportOptions, export_profile
+
+    for name, layout, extra in (
+        ("wiggle", "wiggle", {"clamp": True}),
+        ("icube", "icube", {"clamp": True}),
+        ("mayr", "mayr", {"diagonal_only": True, "ramp_in_s": 1.0}),
+        ("franka.bag", "franka", {"clamp": True, "diagonal_only": True}),
+    ):
+        fmt = "rosbag1" if name.endswith(".bag") else "rosbag2"
+        result = export_profile(
+            d / "profile.h5", tmp_path / name, ExportOptions(format=fmt, layout=layout, **extra)
+        )
+        assert result.report.ok, (name, [c.describe() for c in result.report.failed])
 
 
 def test_fast_sim_without_an_end_is_a_usage_error(tmp_path):
