@@ -23,6 +23,10 @@ class OrderedCommand(TyperCommand):
         return super().parse_args(ctx, args)
 
 
+#: The class ``wiggle_cli.app`` builds this command with.
+COMMAND_CLASS = OrderedCommand
+
+
 def _operations(
     ctx: typer.Context,
     trims: list[str],
