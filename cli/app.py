@@ -17,7 +17,10 @@ import typer
 from typer.core import TyperCommand, TyperGroup
 
 from wiggle import __version__
+from wiggle_cli import help_text
 from wiggle_cli.console import State, run_main
+
+help_text.install()
 
 #: name -> (module in this package, attribute, "command" or "group", the line --help lists).
 COMMANDS: dict[str, tuple[str, str, str, str]] = {

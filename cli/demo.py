@@ -96,7 +96,7 @@ def demo(
         "--trials",
         min=1,
         help="Record only this many references, spread over the conditions "
-        "[default: each distinct reference once].",
+        "\\[default: each distinct reference once].",
         show_default=False,
     ),
 ) -> None:

@@ -55,71 +55,108 @@ def export(
         ..., help="Profile .h5 (from wiggle compute).", show_default=False
     ),
     output: Path | None = typer.Option(
-        None, "-o", "--output", help="File (bag: directory) to write; not with --check-only."
+        None,
+        "-o",
+        "--output",
+        rich_help_panel="Output",
+        help="File (bag: directory) to write; not with --check-only.",
     ),
     format: Format | None = typer.Option(
         None,
         "--format",
         "-f",
-        help="Encoding [default: from the output's suffix: .json, .npz, .bag = rosbag1, "
+        rich_help_panel="Output",
+        help="Encoding \\[default: from the output's suffix: .json, .npz, .bag = rosbag1, "
         "none = rosbag2].",
         show_default=False,
     ),
     rate: float | None = typer.Option(
-        None, "--rate", help="Resample to this rate, Hz (default: keep the samples)."
+        None,
+        "--rate",
+        rich_help_panel="Time",
+        help="Resample to this rate, Hz (default: keep the samples).",
     ),
     time_scale: float = typer.Option(
-        1.0, "--time-scale", help="Replay F times slower: t' = F t (applied before --rate)."
+        1.0,
+        "--time-scale",
+        rich_help_panel="Time",
+        help="Replay F times slower: t' = F t (applied before --rate).",
     ),
-    damping_ratio: float = typer.Option(1.0, "--damping-ratio", help="Damping ratio zeta."),
+    damping_ratio: float = typer.Option(
+        1.0, "--damping-ratio", rich_help_panel="Damping", help="Damping ratio zeta."
+    ),
     mass: float | None = typer.Option(
-        None, "--mass", help=f"Scalar mass, kg (default {DEFAULT_MASS_KG:g})."
+        None,
+        "--mass",
+        rich_help_panel="Damping",
+        help=f"Scalar mass, kg (default {DEFAULT_MASS_KG:g}).",
     ),
     inertia: Path | None = typer.Option(
-        None, "--inertia", help="3x3 inertia, kg (CSV or JSON): double diagonalisation."
+        None,
+        "--inertia",
+        rich_help_panel="Damping",
+        help="3x3 inertia, kg (CSV or JSON): double diagonalisation.",
     ),
     robot: str | None = typer.Option(
         None,
         "--robot",
+        rich_help_panel="Damping",
         help="Damping from this arm's own inertia along the trajectory: panda or an MJCF file.",
     ),
     at: str | None = typer.Option(
-        None, "--at", help="Place the trajectory's start at x,y,z, m (base frame)."
+        None,
+        "--at",
+        rich_help_panel="Pose and frames",
+        help="Place the trajectory's start at x,y,z, m (base frame).",
     ),
     target: TargetName | None = typer.Option(
         None,
         "--target",
+        rich_help_panel="Controller",
         help="Controller whose bounds are checked \\[default: the layout's, else generic].",
         show_default=False,
     ),
     ramp_in: float = typer.Option(
         0.0,
         "--ramp-in",
+        rich_help_panel="Controller",
         help="Prepend a ramp of S seconds from the controller's initial stiffness (mayr).",
         metavar="S",
     ),
     diagonal_only: bool = typer.Option(
         False,
         "--diagonal-only",
+        rich_help_panel="Controller",
         help="Accept a per-axis layout or format that drops more than 5 % of K.",
     ),
     rotational_stiffness: float = typer.Option(
         DEFAULT_ROTATIONAL_STIFFNESS,
         "--rotational-stiffness",
+        rich_help_panel="Controller",
         help="Rotational block of the bag's 6x6 stiffness, Nm/rad.",
     ),
     clamp: bool = typer.Option(
-        False, "--clamp", help="Clamp to the bounds and rate-limit until the checks pass."
+        False,
+        "--clamp",
+        rich_help_panel="Controller",
+        help="Clamp to the bounds and rate-limit until the checks pass.",
     ),
     check_only: bool = typer.Option(
-        False, "--check-only", help="Run the checks, print verdict and margin, write nothing."
+        False,
+        "--check-only",
+        rich_help_panel="Output",
+        help="Run the checks, print verdict and margin, write nothing.",
     ),
     valid_only: bool = typer.Option(
-        False, "--valid-only", help="Drop warm-up samples (default: keep them, K = K_max I)."
+        False,
+        "--valid-only",
+        rich_help_panel="Time",
+        help="Drop warm-up samples (default: keep them, K = K_max I).",
     ),
     frame_id: str | None = typer.Option(
         None,
         "--frame-id",
+        rich_help_panel="Pose and frames",
         help="Frame the data are expressed in: header.frame_id of bags "
         "\\[default: base; the layout's for bags].",
         show_default=False,
@@ -127,42 +164,55 @@ def export(
     orientation: str | None = typer.Option(
         None,
         "--orientation",
+        rich_help_panel="Pose and frames",
         help="Constant end-effector orientation qx,qy,qz,qw (base frame) for the pose "
         "\\[default: the profile's].",
         show_default=False,
     ),
     layout: LayoutName = typer.Option(
-        LayoutName.wiggle, "--layout", help="Bag topics for this controller (bags only)."
+        LayoutName.wiggle,
+        "--layout",
+        rich_help_panel="Controller",
+        help="Bag topics for this controller (bags only).",
     ),
     ros: int | None = typer.Option(
         None,
         "--ros",
         min=1,
         max=2,
+        rich_help_panel="Controller",
         help="ROS version of the bag: 1 (.bag file) or 2 (directory).",
         show_default=False,
     ),
     namespace: str | None = typer.Option(
         None,
         "--namespace",
+        rich_help_panel="Controller",
         help="Bag topics' namespace, the controller's name \\[default: the layout's].",
         show_default=False,
     ),
     start_time: str = typer.Option(
-        "now", "--start-time", help="Bag stamps start at: now, an ISO 8601 time, or 0."
+        "now",
+        "--start-time",
+        rich_help_panel="Time",
+        help="Bag stamps start at: now, an ISO 8601 time, or 0.",
     ),
     stiffness_frame: str = typer.Option(
         "base",
         "--stiffness-frame",
+        rich_help_panel="Pose and frames",
         help="Write K and D in the base frame or the end-effector's (ee).",
     ),
     filter_time_constant: float | None = typer.Option(
         None,
         "--filter-time-constant",
+        rich_help_panel="Controller",
         help="Override the target's command filter, s (0: none) \\[default: the target's].",
         show_default=False,
     ),
-    force: bool = typer.Option(False, "--force", help="Overwrite existing output."),
+    force: bool = typer.Option(
+        False, "--force", rich_help_panel="Output", help="Overwrite existing output."
+    ),
 ) -> None:
     """Export a stiffness profile for an impedance controller, after safety checks."""
     if mass is not None and inertia is not None:

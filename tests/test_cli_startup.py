@@ -48,3 +48,43 @@ def test_each_command_s_listed_line_is_its_own_description(name):
     command = load_command(name)
     first = " ".join((command.help or "").split("\n\n")[0].split())
     assert " ".join(COMMANDS[name][3].split()) == first
+
+
+def _help(*args: str) -> str:
+    from typer.testing import CliRunner
+
+    from wiggle_cli.app import app
+
+    res = CliRunner().invoke(app, [*args, "--help"], env={"COLUMNS": "100", "NO_COLOR": "1"})
+    assert res.exit_code == 0, res.output
+    return res.output
+
+
+def _every_command() -> list[tuple[str, ...]]:
+    from wiggle_cli.app import COMMANDS, load_command
+
+    out = []
+    for name, (_, _, kind, _) in COMMANDS.items():
+        out.append((name,))
+        if kind == "group":
+            out += [(name, sub) for sub in load_command(name).list_commands(None)]
+    return out
+
+
+@pytest.mark.parametrize("args", _every_command(), ids=lambda a: " ".join(a))
+def test_help_names_values_not_python_types(args):
+    text = _help(*args)
+    for word in ("<bool>", "<path>", "<float>", "<int>", "<str>", "<list", "{"):
+        assert word not in text, (word, args)
+    usage = next(line for line in text.splitlines() if "Usage:" in line)
+    assert usage.split("[OPTIONS]")[-1].strip() == usage.split("[OPTIONS]")[-1].strip().upper()
+
+
+def test_export_help_reads_in_sections_with_its_defaults_whole():
+    text = _help("export")
+    for panel in ("Output", "Time", "Damping", "Pose and frames", "Controller"):
+        assert f"─ {panel} ─" in text, panel
+    flat = " ".join(text.replace("│", " ").split())
+    # the default's text stays (rich took "[default: ...]" for markup and printed "Encoding .")
+    assert "Encoding [default: from" in flat and "rosbag2]." in flat and "Encoding ." not in flat
+    assert "--orientation QX,QY,QZ,QW" in flat and "--at X,Y,Z" in flat
