@@ -6,14 +6,14 @@ from pathlib import Path
 
 import numpy as np
 import typer
-from rich.table import Table
 
 from wiggle.batch import compute_many
 from wiggle.compute import ComputeSummary, compute_profile
 from wiggle.files.csv_import import Trajectory, load_trajectory
 from wiggle.files.parameters import load_params
 from wiggle.params import Params
-from wiggle_cli.console import err, fail, out, progress_bar, warn
+from wiggle_cli.console import err, fail, out, progress_bar, shown_origin, warn
+from wiggle_cli.tables import Table
 
 PROGRESS_MIN_SAMPLES = 200_000
 
@@ -146,5 +146,5 @@ def print_compute_summary(summary: ComputeSummary) -> None:
             f"{summary.principal_min_n_per_m:.1f} – {summary.principal_max_n_per_m:.1f} N/m",
         )
     table.add_row("trials", f"{summary.trials}")
-    table.add_row("parameters", summary.params.origin)
+    table.add_row("parameters", shown_origin(summary.params.origin))
     out.print(table)

@@ -45,6 +45,22 @@ def wait_for_enter() -> None:
             input()
 
 
+def shown_origin(origin: str) -> str:
+    """Where parameters came from, as a user reads it: a shipped preset by its name, a
+    file relative to the working directory when it is under it (no site-packages path)."""
+    from pathlib import Path
+
+    from wiggle.files.presets import preset_of
+
+    preset = preset_of(origin) if origin and not origin.endswith(")") else None
+    if preset is not None:
+        return f"preset {preset.name}"
+    try:
+        return str(Path(origin).resolve().relative_to(Path.cwd().resolve()))
+    except (ValueError, OSError):
+        return origin
+
+
 def heading(text: str) -> None:
     """A bold line on stdout (a step of a longer job)."""
     out.print(Text(text, style="bold"))

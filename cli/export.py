@@ -6,7 +6,6 @@ from enum import StrEnum
 from pathlib import Path
 
 import typer
-from rich.table import Table
 
 from wiggle.export import (
     DEFAULT_MASS_KG,
@@ -21,6 +20,7 @@ from wiggle.export.checks import format_spans
 from wiggle.export.pipeline import format_for_output
 from wiggle_cli.console import err, out, warn
 from wiggle_cli.options import comma_floats
+from wiggle_cli.tables import Table
 
 
 class Format(StrEnum):

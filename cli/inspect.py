@@ -5,11 +5,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import typer
-from rich.table import Table
 from rich.text import Text
 
 from wiggle.inspect.describe import describe
 from wiggle_cli.console import out, warn
+from wiggle_cli.tables import Table
 
 
 def inspect(

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 from rich.console import Group
 from rich.panel import Panel
-from rich.table import Table
 from rich.text import Text
 
 from wiggle.recorder import LiveStatus
+from wiggle_cli.tables import Table
 
 BAR_WIDTH = 30
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import sys
 
 import typer
-from rich.table import Table
 
 from wiggle.files.presets import find_preset, list_presets
 from wiggle_cli.console import out
+from wiggle_cli.tables import Table
 
 presets_app = typer.Typer(
     help="List the shipped presets, or print one (to copy and edit it).",

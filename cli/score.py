@@ -17,7 +17,6 @@ from pathlib import Path
 from typing import Any
 
 import typer
-from rich.table import Table
 from rich.text import Text
 
 from wiggle.files.output import atomic_output, check_output
@@ -31,6 +30,7 @@ from wiggle.study.scoring import (
 )
 from wiggle.study.statistics import ALL, GroupSummary, TestResult
 from wiggle_cli.console import out, warn
+from wiggle_cli.tables import Table
 
 FORMATS = ("table", "csv", "json")
 ORIENTATION_MODES = ("symmetric", "paper")

@@ -6,13 +6,13 @@ from pathlib import Path
 
 import numpy as np
 import typer
-from rich.table import Table
 
 from wiggle.export.damping import DEFAULT_MASS_KG, DampingModel
 from wiggle.export.targets import TARGETS
 from wiggle.simulation import SimulateOptions, SimulationResult, simulate, view_result
 from wiggle_cli.console import err, out, progress_bar, wait_for_enter, warn
 from wiggle_cli.options import comma_floats
+from wiggle_cli.tables import Table
 
 
 def simulate_command(

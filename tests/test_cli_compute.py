@@ -129,7 +129,7 @@ def test_params_option_and_session_input(tmp_path, wiggle):
     out = tmp_path / "p.h5"
     res = wiggle("compute", src, "-o", out, "--params", REPO / "profiles" / "study-icar2021.toml")
     assert res.returncode == 0, res.stderr
-    assert "study-icar2021.toml" in res.stdout
+    assert "preset study-icar2021" in res.stdout  # by name, not its installed path
     with h5py.File(out, "r") as f:
         import json
 

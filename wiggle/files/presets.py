@@ -97,6 +97,15 @@ def find_preset(name: str, kind: Kind | None = None) -> Preset:
     raise InputError(None, f"no {what} named {name!r} (there are: {names})")
 
 
+def preset_of(path: str | Path) -> Preset | None:
+    """The shipped preset that is the file ``path``, or None (a file of the user's)."""
+    try:
+        target = Path(path).resolve()
+    except (OSError, RuntimeError):
+        return None
+    return next((p for p in list_presets() if p.path.resolve() == target), None)
+
+
 def resolve(spec: str | Path, kind: Kind | None = None) -> Path:
     """The file ``spec`` names: an existing path, else the preset of that name (and kind).
 
