@@ -194,7 +194,8 @@ def test_udp_device_that_disappears_stops_with_session_kept(tmp_path):
 def test_demo_runs_the_whole_pipeline(tmp_path):
     env = {**os.environ, "COLUMNS": "200"}  # rich wraps tables to the terminal's width
     res = subprocess.run(
-        [WIGGLE, "demo", str(tmp_path / "demo")],
+        # one reference of each DoF x plane condition: the whole pipeline, in seconds
+        [WIGGLE, "demo", str(tmp_path / "demo"), "--trials", "4"],
         capture_output=True,
         text=True,
         timeout=600,
@@ -203,7 +204,7 @@ def test_demo_runs_the_whole_pipeline(tmp_path):
     assert res.returncode == 0, res.stderr
     s = read_session(tmp_path / "demo" / "session.h5")
     assert s.info.complete
-    assert len(s.events) > 10
+    assert len(s.events) >= 8  # 4 trials, each a start and an end
     assert (tmp_path / "demo" / "profile.h5").exists()
     assert "per condition" in res.stdout and "1 DoF = 2 DoF" in res.stdout
     exported = tmp_path / "demo" / "profile-principal-1khz.csv"

@@ -4,7 +4,7 @@ Every import in the library's sources (at module level and inside functions, ``f
 plain) is read with :mod:`ast`, resolved to the wiggle module it names, and mapped to its
 room: a subpackage (``method``, ``files``, …) or a top-level module (``compute``, ``params``,
 …). A room may import only rooms of a lower rank than its own (or itself); the module graph
-must be acyclic. The ranks are the layout the README draws.
+must be acyclic. The ranks are the layout docs/layout.md draws.
 """
 
 from __future__ import annotations
@@ -120,7 +120,7 @@ def wrong_arrows(edges: list[tuple[str, int, str]]) -> list[str]:
 
 def test_every_room_has_a_rank():
     rooms = {room(m) for m in library_modules()}
-    assert rooms - {"profiles"} == set(RANKS), "a new room needs a rank here and in the README"
+    assert rooms - {"profiles"} == set(RANKS), "a new room needs a rank here and in docs/layout.md"
 
 
 def test_imports_run_down_the_pipeline():

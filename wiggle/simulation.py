@@ -613,7 +613,8 @@ def _probe_times(
                 source, f"probe time {t:g} s is outside the profile's 0-{duration:g} s"
             )
     gaps = np.diff(times)
-    if check_gaps and options.playing and len(gaps) and gaps.min() < 2.0 * hold:
+    # (a tolerance: the default spacing is 2 hold exactly, and np.arange's steps round)
+    if check_gaps and options.playing and len(gaps) and gaps.min() < 2.0 * hold * (1 - 1e-9):
         raise InputError(
             None,
             f"probes {gaps.min():g} s apart, but each push is held {hold:.2f} s and released as "
