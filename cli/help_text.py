@@ -91,8 +91,34 @@ def _argument_usage(self: Any) -> str:
     return name + ("..." if self.nargs != 1 else "")
 
 
+def _folding(make: Any) -> Any:
+    """typer's help text, folded where a word is wider than its column (rich elides it:
+    ``openhaptics[:DEVI…``)."""
+
+    def make_text(*args: Any, **kwargs: Any) -> Any:
+        text = make(*args, **kwargs)
+        if hasattr(text, "overflow"):
+            text.overflow = "fold"
+        return text
+
+    return make_text
+
+
 def install() -> None:
     """Apply the rule to every typer option and argument of this process."""
+    import typer.rich_utils as rich_utils
+
+    rich_utils._make_rich_text = _folding(rich_utils._make_rich_text)
+    parameter_help = rich_utils._get_parameter_help
+
+    def folded_parameter_help(*args: Any, **kwargs: Any) -> Any:
+        help_columns = parameter_help(*args, **kwargs)
+        for item in getattr(help_columns, "renderables", ()):
+            if hasattr(item, "overflow"):
+                item.overflow = "fold"  # the default's text too: "[default: …]"
+        return help_columns
+
+    rich_utils._get_parameter_help = folded_parameter_help
     TyperOption.display_type_rich = _option_metavar  # type: ignore[method-assign,assignment]
     TyperArgument.display_name_raw = property(_argument_name)  # type: ignore[assignment,method-assign]
     TyperArgument._usage_display_name = _argument_usage  # type: ignore[method-assign]

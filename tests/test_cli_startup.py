@@ -50,12 +50,13 @@ def test_each_command_s_listed_line_is_its_own_description(name):
     assert " ".join(COMMANDS[name][3].split()) == first
 
 
-def _help(*args: str) -> str:
+def _help(*args: str, columns: int = 100) -> str:
     from typer.testing import CliRunner
 
     from wiggle_cli.app import app
 
-    res = CliRunner().invoke(app, [*args, "--help"], env={"COLUMNS": "100", "NO_COLOR": "1"})
+    env = {"COLUMNS": str(columns), "NO_COLOR": "1"}
+    res = CliRunner().invoke(app, [*args, "--help"], env=env)
     assert res.exit_code == 0, res.output
     return res.output
 
@@ -76,6 +77,8 @@ def test_help_names_values_not_python_types(args):
     text = _help(*args)
     for word in ("<bool>", "<path>", "<float>", "<int>", "<str>", "<list", "{"):
         assert word not in text, (word, args)
+    # at 80 columns nothing is cut: words too wide for their column fold
+    assert "…" not in _help(*args, columns=80), args
     usage = next(line for line in text.splitlines() if "Usage:" in line)
     assert usage.split("[OPTIONS]")[-1].strip() == usage.split("[OPTIONS]")[-1].strip().upper()
 
