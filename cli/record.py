@@ -172,7 +172,9 @@ def run_record(
         live_viewer = None
         if viewer is not None:
             try:
-                live_viewer = open_viewer(viewer, traj, recorder.ee_m, p, force, robot)
+                live_viewer = open_viewer(
+                    viewer, recorder.trajectory, recorder.ee_m, p, force, robot
+                )
             except BaseException:
                 dev.stop()
                 raise

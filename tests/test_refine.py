@@ -143,3 +143,49 @@ def test_a_changed_prior_is_refused(refined, tmp_path):
     with pytest.raises(InputError, match="prior profile has changed"):
         compute_profile(d / "second.h5", d / "bad.h5")
     assert not (d / "bad.h5").exists()
+
+
+def test_a_retake_follows_its_prior_s_trajectory_and_refuses_another(tmp_path):
+    """Without --trajectory a retake runs along the prior's own path (positions and
+    orientations); a given trajectory 0.2 m off is refused, the prior's own is taken."""
+    from conftest import write_csv
+
+    header = "t,x,y,z,qx,qy,qz,qw"
+    flange_down = [1.0, 0.0, 0.0, 0.0]
+    rows = np.array([[0.0, 0.45, -0.1, 0.35, *flange_down], [20.0, 0.55, 0.1, 0.40, *flange_down]])
+    write_csv(tmp_path / "traj.csv", header, rows)
+    off = rows.copy()
+    off[:, 2] += 0.2
+    write_csv(tmp_path / "off.csv", header, off)
+    run(
+        "record", "-o", tmp_path / "first.h5", "--fast", "--duration", "10", "--seed", "4",
+        "--trajectory", tmp_path / "traj.csv",
+    )  # fmt: skip
+    run("compute", tmp_path / "first.h5", "-o", tmp_path / "prior.h5")
+    prior = read_profile(tmp_path / "prior.h5")
+    run(
+        "record", "-o", tmp_path / "retake.h5", "--fast", "--duration", "10", "--seed", "5",
+        "--prior", tmp_path / "prior.h5", "--source", "sim:overwrite=2:4",
+    )  # fmt: skip
+    s = read_session(tmp_path / "retake.h5")
+    # the retake's end-effector is the prior's at the same times (its rows, interpolated)
+    want = np.column_stack(
+        [np.interp(s.samples.t, prior.t, prior.position[:, k]) for k in range(3)]
+    )
+    np.testing.assert_allclose(s.samples.ee, want, atol=1e-12)
+    np.testing.assert_allclose(np.abs(s.samples.ee_orientation[:, 0]), 1.0, atol=1e-12)
+    # 0.2 m off: one line, nothing written
+    res = subprocess.run(
+        [WIGGLE, "record", "-o", tmp_path / "bad.h5", "--fast", "--duration", "5",
+         "--prior", tmp_path / "prior.h5", "--trajectory", tmp_path / "off.csv"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert res.returncode == 1 and len(lines) == 1, res.stderr
+    assert "0.200 m from the prior's path" in lines[0] and "0.01 m" in lines[0]
+    assert not (tmp_path / "bad.h5").exists()
+    # the prior's own trajectory, given again, is taken
+    run(
+        "record", "-o", tmp_path / "same.h5", "--fast", "--duration", "5",
+        "--prior", tmp_path / "prior.h5", "--trajectory", tmp_path / "traj.csv",
+    )  # fmt: skip

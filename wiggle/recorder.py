@@ -240,7 +240,9 @@ class Recorder:
     params : resolved parameters (rate, method, haptics, device frame and scale).
     output : the session file (the caller has checked it may be written).
     references : the study's references in presentation order, or None (free demonstration).
-    trajectory : the end-effector's trajectory, or None for a fixed point at ``ee_m``.
+    trajectory : the end-effector's trajectory, or None for a fixed point at ``ee_m``; with a
+        ``prior``, None takes the prior's own, and a given one must lie on it
+        (:meth:`wiggle.refine.Prior.retake_trajectory`).
     options : see :class:`RecordOptions`.
     ee_m : (3,) fixed end-effector position, m, base frame.
     prior : a profile to refine (:mod:`wiggle.refine`): felt and shown along the way,
@@ -263,7 +265,8 @@ class Recorder:
         self.params = params
         self.output = Path(output)
         self.references = references
-        self.trajectory = trajectory
+        # A retake follows its prior's path: taken from the prior, or a given one checked.
+        self.trajectory = trajectory if prior is None else prior.retake_trajectory(trajectory)
         self.options = options or RecordOptions()
         self.ee_m = np.zeros(3) if ee_m is None else np.asarray(ee_m, dtype=float)
         self._stop = threading.Event()

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from wiggle.errors import InputError
+from wiggle.files.csv_import import Trajectory
 from wiggle.files.profile import Profile, read_profile
 from wiggle.files.profile_columns import columns_at, columns_from_stiffness
 from wiggle.files.provenance import file_sha256
@@ -42,6 +43,11 @@ from wiggle.params import Params
 BUTTON_OVERWRITE = 2
 OVERWRITE_START, OVERWRITE_END = "overwrite_start", "overwrite_end"
 _DERIVED = ("stiffness", "axes", "rotation", "valid", "haptic_stiffness", "covariance")
+
+
+#: How far two demonstrations' paths may lie apart and still be the same trajectory, m (a
+#: retake and its prior; ``compose`` and ``edit --splice`` use it too).
+PATH_TOLERANCE_M = 0.01
 
 
 @dataclass(frozen=True)
@@ -82,6 +88,42 @@ class Prior:
             raise InputError(path, "prior profile has no rows")
         params = Params.from_dict(profile.info.params, f"{path} (stored)", path)
         return cls(path, sha256 or file_sha256(path), profile, params, logm_spd(profile.stiffness))
+
+    def trajectory(self) -> Trajectory:
+        """The path the prior was demonstrated along: its rows' positions (m) and, where it
+        has them, orientations (x, y, z, w), at its rows' times (s)."""
+        p = self.profile
+        orientation = None if p.orientation is None else np.asarray(p.orientation, dtype=float)
+        return Trajectory(
+            np.asarray(p.t, dtype=float),
+            np.asarray(p.position, dtype=float),
+            self.path,
+            orientation,
+        )
+
+    def retake_trajectory(self, given: Trajectory | None) -> Trajectory:
+        """What a retake of this prior follows: the prior's own trajectory, or ``given``
+        when it lies within :data:`PATH_TOLERANCE_M` of the prior's positions at every row
+        (the tolerance ``compose`` and ``edit --splice`` hold paths to).
+
+        Raises
+        ------
+        InputError
+            naming the time and the distance where ``given`` leaves the prior's path.
+        """
+        if given is None:
+            return self.trajectory()
+        t = np.asarray(self.profile.t, dtype=float)
+        distance = np.linalg.norm(given.at(t) - np.asarray(self.profile.position), axis=1)
+        worst = int(np.argmax(distance))
+        if distance[worst] > PATH_TOLERANCE_M:
+            raise InputError(
+                given.path,
+                f"is {distance[worst]:.3f} m from the prior's path at {t[worst]:.2f} s "
+                f"(tolerance {PATH_TOLERANCE_M:g} m): a retake follows its prior's trajectory "
+                "(leave --trajectory out to take it)",
+            )
+        return given
 
     def stiffness_at(self, t: float) -> np.ndarray:
         """(3, 3) K in N/m at time ``t`` (s): log-Euclidean between rows, held at the ends;

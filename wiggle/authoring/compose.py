@@ -42,13 +42,14 @@ from wiggle.files.profile_columns import columns_from_covariance
 from wiggle.files.session import FORMAT as SESSION_FORMAT
 from wiggle.files.session import Trial
 from wiggle.params import Params
+from wiggle.refine import PATH_TOLERANCE_M
 from wiggle.study.references import ReferenceSet
 
 Alignment = Literal["time", "path"]
 #: Method parameters that must agree for one eq. 5 to map the summed covariance.
 _METHOD_KEYS = ("window_s", "sigma_min_m", "sigma_max_m", "k_min_n_per_m", "k_max_n_per_m")
 #: Default largest distance between the demonstrations' trajectories, m.
-DEFAULT_TOLERANCE_M = 0.01
+DEFAULT_TOLERANCE_M = PATH_TOLERANCE_M
 
 
 @dataclass(frozen=True)
