@@ -70,10 +70,20 @@ def test_the_blend_weight_by_hand():
     ticks = [(0.5, False), (1.0, True), (1.5, True), (2.0, True), (2.9, True), (3.0, False),
              (3.5, False), (3.9, False), (4.5, False)]  # fmt: skip
     got = [b.step(t, inside) for t, inside in ticks]
-    want = [(0.0, False), (0.0, False), (0.5, False), (1.0, False), (1.0, False), (0.9, True),
-            (0.4, True), (0.0, False), (0.0, False)]  # fmt: skip
-    for (w, held), (w_want, held_want) in zip(got, want, strict=True):
-        assert w == pytest.approx(w_want, abs=1e-12) and held == held_want
+    # (w, a): a = the share of the new part that is held (1 after a release)
+    want = [(0.0, 0.0), (0.0, 0.0), (0.5, 0.0), (1.0, 0.0), (1.0, 0.0), (0.9, 1.0),
+            (0.4, 1.0), (0.0, 0.0), (0.0, 0.0)]  # fmt: skip
+    for (w, a), (w_want, a_want) in zip(got, want, strict=True):
+        assert w == pytest.approx(w_want, abs=1e-12) and a == pytest.approx(a_want, abs=1e-12)
+    # pressed again at 3.5 s with 0.4 left: w goes on from 0.4 (1 s to reach 1 at 0.6/s),
+    # and the held part gives way to the live one over the window: a = 0.4 (1 - tau) / w
+    b = OverwriteBlend(1.0)
+    for t, inside in ticks[:7]:
+        b.step(t, inside)
+    for t, (w_want, a_want) in ((3.5, (0.4, 1.0)), (3.75, (0.65, 0.4 * 0.75 / 0.65)),
+                                (4.1, (1.0, 0.4 * 0.4)), (4.5, (1.0, 0.0))):  # fmt: skip
+        w, a = b.step(t, True)
+        assert w == pytest.approx(w_want, abs=1e-12) and a == pytest.approx(a_want, abs=1e-12)
 
 
 def test_the_session_stores_the_prior_and_the_spans(refined):
@@ -189,3 +199,54 @@ def test_a_retake_follows_its_prior_s_trajectory_and_refuses_another(tmp_path):
         "record", "-o", tmp_path / "same.h5", "--fast", "--duration", "5",
         "--prior", tmp_path / "prior.h5", "--trajectory", tmp_path / "traj.csv",
     )  # fmt: skip
+
+
+class _SmoothPrior:
+    """A prior K(t) turning slowly (0.5 rad/s about z) between 200 and 800 N/m."""
+
+    def stiffness_at(self, t):
+        from scipy.spatial.transform import Rotation
+
+        r = Rotation.from_rotvec([0.0, 0.0, 0.5 * t]).as_matrix()
+        return r @ np.diag([200.0, 800.0, 400.0]) @ r.T
+
+
+def _live(t):
+    """The new demonstration's K(t): another slow turn, another shape."""
+    from scipy.spatial.transform import Rotation
+
+    r = Rotation.from_rotvec([0.7 * t, 0.0, 0.0]).as_matrix()
+    return r @ np.diag([900.0, 150.0, 500.0]) @ r.T
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_refining_never_steps_k_for_any_spacing_of_spans(seed):
+    """Random span lists, gaps shorter and longer than a window: the K felt changes per tick
+    no more than the prior, the live K and the blend's own ramp make it change."""
+    from wiggle.method.spd import logm_spd
+    from wiggle.refine import LiveRefinement
+
+    rng = np.random.default_rng(seed)
+    dt, ramp = 0.01, 1.0
+    edges = np.cumsum(rng.uniform(0.2, 1.8, size=12))  # press, release, press, ... (s)
+    t = np.arange(0.0, edges[-1] + 2.0, dt)
+    inside = np.zeros(len(t), dtype=bool)
+    for a, b in edges.reshape(-1, 2):
+        inside |= (t >= a) & (t < b)
+    live = LiveRefinement(_SmoothPrior(), ramp)
+    logs = np.array(
+        [
+            logm_spd(live.step(ti, bool(x), _live(ti))[0][None])[0]
+            for ti, x in zip(t, inside, strict=True)
+        ]
+    )
+    steps = np.linalg.norm(np.diff(logs, axis=0), axis=(1, 2))
+    prior = np.array([logm_spd(_SmoothPrior().stiffness_at(ti)[None])[0] for ti in t])
+    new = np.array([logm_spd(_live(ti)[None])[0] for ti in t])
+    # what may move K in one tick: either source moving, and the weight's ramp between them
+    allowed = (
+        np.linalg.norm(np.diff(prior, axis=0), axis=(1, 2)).max()
+        + np.linalg.norm(np.diff(new, axis=0), axis=(1, 2)).max()
+        + 2.0 * dt / ramp * np.linalg.norm(new[:, None] - prior[None, ::50], axis=(2, 3)).max()
+    )
+    assert steps.max() <= allowed, (steps.max(), allowed, t[np.argmax(steps)])

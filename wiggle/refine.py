@@ -18,7 +18,12 @@ of the new demonstration
   at its value on the last tick inside the span (later windows hold samples of no
   demonstration).
 
-So ``K`` has no step at either border. Outside spans and their ramps ``K`` is the prior's.
+A span pressed again before the weight has fallen to 0 goes on from the weight left,
+``w = min(1, w_0 + (t - t_s) / T)``, and its new part moves from the held one to the live
+one over the same window: ``logm K_new = a N_held + (1 - a) logm K_live`` with
+``a = min(1, w_0 max(0, 1 - (t - t_s) / T) / w)``, 1 at the press (where ``K_new`` is the
+held one) and 0 one window later. So ``K`` has no step at any border, however close the
+spans. Outside spans and their ramps ``K`` is the prior's.
 """
 
 from __future__ import annotations
@@ -35,7 +40,6 @@ from wiggle.files.profile import Profile, read_profile
 from wiggle.files.profile_columns import columns_at, columns_from_stiffness
 from wiggle.files.provenance import file_sha256
 from wiggle.files.session import Events
-from wiggle.method.blend import blend
 from wiggle.method.spd import expm_sym, logm_spd
 from wiggle.params import Params
 
@@ -160,21 +164,27 @@ class OverwriteBlend:
         self._t_in: float | None = None  # the last tick inside a span
         self._w_in = 0.0
 
-    def step(self, t: float, inside: bool) -> tuple[float, bool]:
-        """(w, held) at tick ``t``: ``held`` means the new K is the one of the last tick
-        inside the span (the caller keeps it), not this tick's."""
+    def step(self, t: float, inside: bool) -> tuple[float, float]:
+        """(w, a) at tick ``t``: the new demonstration's weight, and the share ``a`` of its
+        part that is the held one (the new part of the last tick inside a span: 1 after a
+        release; from 1 to 0 over a window in a span pressed again while ``w > 0``)."""
         if inside:
             if self._start is None:
                 self._start, self._w0 = t, self._w
-            w = 1.0 if self.ramp_s <= 0 else min(1.0, self._w0 + (t - self._start) / self.ramp_s)
+            if self.ramp_s <= 0:
+                self._t_in, self._w_in, self._w = t, 1.0, 1.0
+                return 1.0, 0.0
+            rise = (t - self._start) / self.ramp_s
+            w = min(1.0, self._w0 + rise)
+            a = min(1.0, self._w0 * max(0.0, 1.0 - rise) / w) if w > 0.0 else 0.0
             self._t_in, self._w_in, self._w = t, w, w
-            return w, False
+            return w, a
         self._start = None
         if self._t_in is None or self.ramp_s <= 0:
             self._w = 0.0
-            return 0.0, False
+            return 0.0, 0.0
         self._w = self._w_in * max(0.0, 1.0 - (t - self._t_in) / self.ramp_s)
-        return self._w, self._w > 0.0
+        return self._w, 1.0 if self._w > 0.0 else 0.0
 
 
 def overwrite_spans(events: Events) -> list[tuple[float, float]]:
@@ -209,7 +219,7 @@ class Refinement:
     ) -> None:
         self.prior, self.spans, self.params = prior, spans, params
         self._blend = OverwriteBlend(ramp_s)
-        self._held: dict[str, np.ndarray] | None = None  # the new columns of the last inside row
+        self._parts = NewPart()
 
     def inside(self, t: np.ndarray) -> np.ndarray:
         """(N,) whether each time lies in an overwrite span."""
@@ -223,37 +233,65 @@ class Refinement:
         call's), from the new demonstration's columns ``new`` (the kernel's)."""
         n = len(t)
         inside = self.inside(t)
-        w = np.empty(n)
-        take = np.arange(n)  # the row of ``new`` each row's new K comes from
-        from_before = np.zeros(n, dtype=bool)  # held from a row of an earlier chunk
-        last = -1
-        for i in range(n):  # scalars only: the very rule the live loop runs
-            w[i], held = self._blend.step(float(t[i]), bool(inside[i]))
-            if inside[i]:
-                last = i
-            elif held:
-                if last >= 0:
-                    take[i] = last
-                else:
-                    from_before[i] = True
-        source = {name: np.asarray(new[name])[take] for name in _DERIVED}
-        if from_before.any() and self._held is not None:
-            for name in _DERIVED:
-                source[name][from_before] = self._held[name]
-        if last >= 0:
-            self._held = {name: np.array(new[name][last], copy=True) for name in _DERIVED}
+        k_new = np.asarray(new["stiffness"])
         out = self.prior.columns_at(t)
-        full = w >= 1.0
+        mixed = np.zeros(n, dtype=bool)  # rows whose K is a blend (derived columns again)
+        logs = np.zeros((n, 3, 3))  # log K of the mixed rows
+        copy = np.zeros(n, dtype=bool)  # rows that are the new demonstration's row itself
+        log_prior = None
+        for i in range(n):  # scalars only: the very rule the live loop runs
+            w, a = self._blend.step(float(t[i]), bool(inside[i]))
+            part = self._parts.step(bool(inside[i]), a, k_new[i])
+            if w <= 0.0:
+                continue
+            if w >= 1.0 and a <= 0.0 and inside[i]:
+                copy[i] = True
+                continue
+            if log_prior is None:
+                log_prior = logm_spd(out["stiffness"])
+            logs[i] = (1.0 - w) * log_prior[i] + w * part()
+            mixed[i] = True
         for name in _DERIVED:
-            out[name][full] = source[name][full]
-        mid = (w > 0.0) & (w < 1.0)
-        if mid.any():
-            k = blend(out["stiffness"][mid], source["stiffness"][mid], w[mid])
-            valid = out["valid"][mid] & source["valid"][mid]
-            blended = columns_from_stiffness(k, valid, self.params)
+            out[name][copy] = np.asarray(new[name])[copy]
+        if mixed.any():
+            valid = out["valid"][mixed] & np.asarray(new["valid"])[mixed]
+            blended = columns_from_stiffness(expm_sym(logs[mixed]), valid, self.params)
             for name in _DERIVED:
-                out[name][mid] = blended[name]
+                out[name][mixed] = blended[name]
         return out
+
+
+class NewPart:
+    """The new demonstration's part of the blend, ``logm K_new``, tick by tick: the live K
+    inside a span, mixed with the held part by ``a`` (:meth:`OverwriteBlend.step`); the
+    part of the last tick inside, after a release. Logarithms are taken only when used."""
+
+    def __init__(self) -> None:
+        self._held: np.ndarray | None = None  # logm of the new part at the last inside tick
+        self._before: np.ndarray | None = None  # the held part when this span was pressed
+        self._last_k: np.ndarray | None = None  # the live K of the last inside tick (lazy)
+        self._last_log: np.ndarray | None = None
+        self._was_inside = False
+
+    def step(self, inside: bool, a: float, k_live: np.ndarray):  # type: ignore[no-untyped-def]
+        """A function giving ``logm K_new`` (3, 3) at this tick (call it only if needed)."""
+        if inside:
+            if not self._was_inside:
+                self._before = self._held_log()
+            self._was_inside = True
+            if a > 0.0 and self._before is not None:
+                mixed = a * self._before + (1.0 - a) * logm_spd(np.asarray(k_live)[None])[0]
+                self._last_k, self._last_log = None, mixed
+                return lambda: mixed
+            self._last_k, self._last_log = np.array(k_live, copy=True), None
+            return lambda: self._held_log()
+        self._was_inside = False
+        return self._held_log
+
+    def _held_log(self) -> np.ndarray | None:
+        if self._last_log is None and self._last_k is not None:
+            self._last_log = logm_spd(self._last_k[None])[0]
+        return self._last_log
 
 
 class LiveRefinement:
@@ -268,17 +306,16 @@ class LiveRefinement:
     def __init__(self, prior: Prior, ramp_s: float) -> None:
         self.prior = prior
         self._blend = OverwriteBlend(ramp_s)
-        self._k_held: np.ndarray | None = None
+        self._parts = NewPart()
 
     def step(self, t: float, button_held: bool, k_new: np.ndarray) -> tuple[np.ndarray, float]:
         """(K in N/m shown and felt at tick ``t``, the new demonstration's weight)."""
-        w, held = self._blend.step(t, button_held)
-        if button_held:
-            self._k_held = np.array(k_new, copy=True)
+        w, a = self._blend.step(t, button_held)
+        part = self._parts.step(button_held, a, k_new)
         k_prior = self.prior.stiffness_at(t)
         if w <= 0.0:
             return k_prior, w
-        src = self._k_held if held and self._k_held is not None else k_new
-        if w >= 1.0:
-            return np.array(src, copy=True), w
-        return blend(k_prior[None], src[None], np.array([w]))[0], w
+        if w >= 1.0 and a <= 0.0 and button_held:
+            return np.array(k_new, copy=True), w
+        log_k = (1.0 - w) * logm_spd(k_prior[None])[0] + w * part()
+        return expm_sym(log_k[None])[0], w
