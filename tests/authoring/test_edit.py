@@ -78,7 +78,10 @@ def assert_a_profile(p):
     eig = np.linalg.eigvalsh(p.stiffness)
     assert eig.min() >= M.k_min_n_per_m * (1 - 1e-9) and eig.max() <= M.k_max_n_per_m * (1 + 1e-9)
     np.testing.assert_allclose(p.stiffness, np.swapaxes(p.stiffness, -1, -2), atol=1e-9)
-    np.testing.assert_allclose(eq5(p.covariance)[p.valid], p.stiffness[p.valid], atol=1e-6)
+    # the measured covariance travels as a covariance: symmetric, positive semi-definite
+    # (a warm-up row measured nothing: zero)
+    np.testing.assert_allclose(p.covariance, np.swapaxes(p.covariance, -1, -2), atol=1e-15)
+    assert np.linalg.eigvalsh(p.covariance).min() >= -1e-15
     for name in ("t", "position", "stiffness", "axes", "rotation", "haptic_stiffness"):
         assert np.isfinite(getattr(p, name)).all(), name
 
@@ -111,6 +114,15 @@ def test_smooth_is_the_log_euclidean_moving_average(profiles):
         want = scipy.linalg.expm(logm(p.stiffness[near]).mean(axis=0))
         np.testing.assert_allclose(got.stiffness[i], want, rtol=1e-8, atol=1e-8)
     assert_a_profile(got)
+    # the covariance: the same log-Euclidean moving average of what was measured (floored
+    # where nothing was wiggled), not the one eq. 5 maps back from the smoothed K
+    floor = (1e-3 * M.sigma_min_m) ** 2
+    for i in (0, 600, N - 1):
+        near = np.abs(p.t - p.t[i]) <= 0.25 + 1e-12
+        lam, q = np.linalg.eigh(p.covariance[near])
+        floored = (q * np.maximum(lam, floor)[..., None, :]) @ np.swapaxes(q, -1, -2)
+        want = scipy.linalg.expm(logm(floored).mean(axis=0))
+        np.testing.assert_allclose(got.covariance[i], want, rtol=1e-7, atol=1e-12)
     # a low-pass: less variation from row to row than the original
     assert np.abs(np.diff(got.stiffness, axis=0)).max() < np.abs(np.diff(p.stiffness, axis=0)).max()
 
@@ -200,3 +212,24 @@ def test_cli_applies_operations_in_the_order_given_and_records_them(profiles, tm
 def test_edit_file_refuses_its_input_as_output(profiles, tmp_path):
     with pytest.raises(InputError, match="is the input"):
         edit_file(profiles / "a.h5", profiles / "a.h5", [Smooth(0.2)], force=True)
+
+
+def test_composing_edited_profiles_adds_what_was_measured(profiles, tmp_path):
+    """An edit that leaves K as it was (a smoothing far shorter than a row) leaves the
+    covariance too: composing the edited profiles gives what composing the originals
+    gives, eq. 5 of the summed measured covariances (the y axis nobody wiggled stays at
+    K_max; before, it was rebuilt as sigma_min^2 per profile and softened to 885 N/m)."""
+    from wiggle.authoring.compose import compose_files
+
+    for name in ("a", "b"):
+        edit_file(profiles / f"{name}.h5", tmp_path / f"{name}_s.h5", [Smooth(0.001)])
+    before = compose_files([profiles / "a.h5", profiles / "b.h5"], tmp_path / "before.h5")
+    after = compose_files([tmp_path / "a_s.h5", tmp_path / "b_s.h5"], tmp_path / "after.h5")
+    a, b = read_profile(profiles / "a.h5"), read_profile(profiles / "b.h5")
+    want = eq5(a.covariance + b.covariance)
+    got_before = read_profile(tmp_path / "before.h5")
+    got_after = read_profile(tmp_path / "after.h5")
+    valid = got_before.valid
+    np.testing.assert_allclose(got_before.stiffness[valid], want[valid], atol=1e-6)
+    np.testing.assert_allclose(got_after.stiffness[valid], got_before.stiffness[valid], atol=1e-6)
+    assert before is not None and after is not None

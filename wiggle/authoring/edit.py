@@ -3,7 +3,10 @@
 Every operation keeps the profile a profile: time strictly increasing, every ``K``
 symmetric positive definite with eigenvalues inside ``[K_min, K_max]`` (log-Euclidean
 operations, :mod:`wiggle.method.blend`), the derived columns (axes, principal frame, haptic
-stiffness, covariance) made from ``K`` by the one rule of :mod:`wiggle.files.profile_columns`.
+stiffness) made from ``K`` by the one rule of :mod:`wiggle.files.profile_columns`. The
+measured window covariance travels as what it is, through the same log-Euclidean
+operations as ``K`` (floored where nothing was wiggled: :func:`loggable_covariance`), so
+that composing edited profiles adds what was measured; it is not re-derived from ``K``.
 
 - ``Trim(t0, t1)``: the rows with ``t0 <= t <= t1``; trials whose end (the press) falls
   outside are dropped, the others start no earlier than ``t0``.
@@ -32,7 +35,11 @@ from wiggle.errors import InputError
 from wiggle.files import provenance
 from wiggle.files.output import check_output
 from wiggle.files.profile import Profile, read_profile, write_profile
-from wiggle.files.profile_columns import columns_at, columns_from_stiffness
+from wiggle.files.profile_columns import (
+    columns_at,
+    columns_from_stiffness,
+    loggable_covariance,
+)
 from wiggle.method.blend import blend, low_pass, span_weight
 from wiggle.params import Params
 
@@ -169,8 +176,14 @@ def smooth(profile: Profile, op: Smooth) -> Profile:
     s = op.seconds
     if not (math.isfinite(s) and s > 0):
         raise InputError(profile.path, f"--smooth must be a duration > 0 s, got {s}")
+    params = _params(profile)
     k = low_pass(profile.t, profile.stiffness, s)
-    columns = columns_from_stiffness(k, profile.valid, _params(profile))
+    columns = columns_from_stiffness(k, profile.valid, params)
+    # The covariance goes through the same log-Euclidean average (what was measured, not
+    # the one eq. 5 would map back from the smoothed K).
+    columns["covariance"] = low_pass(
+        profile.t, loggable_covariance(profile.covariance, params.method), s
+    )
     return _with_columns(profile, slice(None), **columns)
 
 
@@ -213,6 +226,12 @@ def splice(profile: Profile, op: Splice) -> tuple[Profile, dict[str, Any]]:
     if mid.any():
         k_mid = blend(profile.stiffness[rows][mid], theirs["stiffness"][mid], w[rows][mid])
         blended = columns_from_stiffness(k_mid, theirs["valid"][mid], params)
+        # the two measured covariances, blended with the same weights as K
+        blended["covariance"] = blend(
+            loggable_covariance(profile.covariance[rows][mid], params.method),
+            loggable_covariance(theirs["covariance"][mid], params.method),
+            w[rows][mid],
+        )
         for name in _DERIVED:
             theirs[name][mid] = blended[name]
     changes = {}

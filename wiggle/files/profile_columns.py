@@ -18,7 +18,7 @@ from wiggle.method.covariance import to_components
 from wiggle.method.haptics import haptic_stiffness
 from wiggle.method.rotations import quaternion_from_matrix
 from wiggle.method.stiffness import principal_from_stiffness, stiffness_from_covariance
-from wiggle.params import Params
+from wiggle.params import MethodParams, Params
 
 
 def columns_from_covariance(
@@ -45,6 +45,22 @@ def columns_from_covariance(
         "haptic_stiffness": haptic_stiffness(batch.stiffness, params.method, params.haptic),
         "covariance": batch.covariance,
     }
+
+
+#: Before their logarithm is taken, covariances are floored at this share of sigma_min (as a
+#: standard deviation): a direction nobody wiggled has variance 0, which log-Euclidean
+#: operations cannot take; anything below sigma_min maps to K_max by eq. 5 anyway.
+COVARIANCE_FLOOR_SHARE = 1e-3
+
+
+def loggable_covariance(covariance: np.ndarray, method: MethodParams) -> np.ndarray:
+    """(N, 3, 3) window covariances (m^2) with every eigenvalue at least
+    ``(COVARIANCE_FLOOR_SHARE sigma_min)^2``: symmetric positive definite, the measured
+    variances kept wherever they are above that floor."""
+    c = np.asarray(covariance, dtype=np.float64)
+    lam, v = np.linalg.eigh(0.5 * (c + np.swapaxes(c, -1, -2)))
+    lam = np.maximum(lam, (COVARIANCE_FLOOR_SHARE * method.sigma_min_m) ** 2)
+    return (v * lam[..., None, :]) @ np.swapaxes(v, -1, -2)
 
 
 def columns_from_stiffness(
@@ -80,7 +96,8 @@ def columns_from_stiffness(
 def columns_at(profile: Profile, t: np.ndarray, params: Params) -> dict[str, np.ndarray]:
     """A profile's columns at other times ``t`` (s): its own rows where a time is one of its
     row times, exactly; between rows ``K`` log-Euclidean interpolated
-    (:func:`wiggle.method.blend.interpolate`) and the rest derived from it; held beyond the ends.
+    (:func:`wiggle.method.blend.interpolate`) and the rest derived from it, but the measured
+    covariance, interpolated the same way (:func:`loggable_covariance`); held beyond the ends.
     Validity: both neighbouring rows valid.
 
     The one rule for reading a profile at another time grid (``edit --splice``, a prior).
@@ -92,6 +109,13 @@ def columns_at(profile: Profile, t: np.ndarray, params: Params) -> dict[str, np.
     hi = np.minimum(lo + 1, len(profile) - 1)
     valid = profile.valid[lo] & (profile.valid[hi] | (frac == lo))
     columns = columns_from_stiffness(k, valid, params)
+    if profile.covariance is not None:
+        # The measured covariance travels as what it is (interpolated like K), not the one
+        # derived from K (which puts sigma_min^2 where K saturates: compose would soften
+        # directions nobody wiggled).
+        columns["covariance"] = interpolate(
+            profile.t, loggable_covariance(profile.covariance, params.method), t
+        )
     row = np.searchsorted(profile.t, t)
     row = np.minimum(row, len(profile) - 1)
     exact = profile.t[row] == t
