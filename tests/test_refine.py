@@ -250,3 +250,39 @@ def test_refining_never_steps_k_for_any_spacing_of_spans(seed):
         + 2.0 * dt / ramp * np.linalg.norm(new[:, None] - prior[None, ::50], axis=(2, 3)).max()
     )
     assert steps.max() <= allowed, (steps.max(), allowed, t[np.argmax(steps)])
+
+
+def test_the_prior_is_stored_as_given_and_absolute_and_found_after_a_move(tmp_path):
+    """A session keeps the prior's path as typed and as absolute; history sources keep both;
+    a folder moved whole still computes (the prior found by its given path and hash)."""
+    study = tmp_path / "study"
+    study.mkdir()
+    subprocess.run(
+        [WIGGLE, "record", "-o", "first.h5", "--fast", "--duration", "5"],
+        cwd=study, check=True, capture_output=True, timeout=120,
+    )  # fmt: skip
+    subprocess.run(
+        [WIGGLE, "compute", "first.h5", "-o", "prior.h5"], cwd=study, check=True,
+        capture_output=True, timeout=120,
+    )  # fmt: skip
+    subprocess.run(
+        [WIGGLE, "record", "-o", "second.h5", "--fast", "--duration", "5", "--prior",
+         "prior.h5", "--source", "sim:overwrite=1:3"],
+        cwd=study, check=True, capture_output=True, timeout=120,
+    )  # fmt: skip
+    with h5py.File(study / "second.h5") as f:
+        assert f.attrs["prior_given"] == "prior.h5"
+        assert f.attrs["prior"] == str((study / "prior.h5").resolve())
+    moved = tmp_path / "moved"
+    study.rename(moved)
+    res = subprocess.run(
+        [WIGGLE, "compute", moved / "second.h5", "-o", moved / "refined.h5"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert res.returncode == 0, res.stderr
+    history = read_profile(moved / "refined.h5").info.history
+    sources = [s for entry in history for s in entry["sources"]]
+    prior = next(s for s in sources if s["path"].endswith("prior.h5"))
+    assert prior["absolute_path"] == str((moved / "prior.h5").resolve())

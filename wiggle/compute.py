@@ -464,15 +464,19 @@ def _refinement(
 ) -> Refinement | None:
     """The blend with the prior of a session recorded with ``record --prior``, else None.
 
-    The prior is looked for at its stored path, then under its name beside the session;
-    it must be the very file the session recorded (same SHA-256).
+    The prior is looked for at its stored absolute path, then at the path it was given as
+    (when relative) from the session's folder, then under its name beside the session (a
+    moved folder); it must be the very file the session recorded (same SHA-256).
     """
     stored = source.info.prior
     if not stored:
         return None
-    path = Path(stored)
-    if not path.is_file() and (input_path.parent / path.name).is_file():
-        path = input_path.parent / path.name
+    given = Path(source.info.prior_given) if source.info.prior_given else None
+    candidates = [Path(stored)]
+    if given is not None and not given.is_absolute():
+        candidates.append(input_path.parent / given)
+    candidates.append(input_path.parent / Path(stored).name)
+    path = next((c for c in candidates if c.is_file()), Path(stored))
     prior = Prior.load(path, source.info.prior_sha256 or None)
     return Refinement(prior, overwrite_spans(source.events), ramp_s, params)
 

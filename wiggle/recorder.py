@@ -320,6 +320,7 @@ class Recorder:
             seed=opts.seed,
             device_info={},
             prior="" if self.prior is None else str(self.prior.path.resolve()),
+            prior_given="" if self.prior is None else str(self.prior.path),
             prior_sha256="" if self.prior is None else self.prior.sha256,
         )
         has_orientation = self.trajectory is not None and self.trajectory.orientation is not None

@@ -155,6 +155,12 @@ def test_old_profiles_are_composed_from_their_unchanged_sessions(demos, tmp_path
     np.testing.assert_array_equal(
         read_profile(d / "old.h5").stiffness, read_profile(d / "new.h5").stiffness
     )
+    # the history names each session the covariance was rebuilt from, with its hash
+    (entry,) = [e for e in read_profile(d / "old.h5").info.history if e["operation"] == "compose"]
+    for src, name in zip(entry["sources"], ("x", "z"), strict=True):
+        rebuilt = src["covariance_from"]
+        assert Path(rebuilt["path"]).name == f"{name}.h5"
+        assert rebuilt["sha256"] == hashlib.sha256((d / f"{name}.h5").read_bytes()).hexdigest()
     # A changed session is no longer the source: refused with the reason.
     with h5py.File(d / "z.h5", "r+") as f:
         f.attrs["participant"] = "someone else"

@@ -362,7 +362,11 @@ def test_profile_round_trip_through_compute(tmp_path):
     (entry,) = p.info.history
     assert entry["operation"] == "compute"
     assert entry["sources"] == [
-        {"path": str(src), "sha256": hashlib.sha256(src.read_bytes()).hexdigest()}
+        {
+            "path": str(src),
+            "absolute_path": str(src.resolve()),
+            "sha256": hashlib.sha256(src.read_bytes()).hexdigest(),
+        }
     ]
     # trials carried over: two presses in make_samples, references a and b
     want = trials_from_events(events)

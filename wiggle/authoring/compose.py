@@ -119,6 +119,8 @@ def load_demonstration(path: str | Path) -> Demonstration:
         )
     recomputed = dataclasses.replace(profile, covariance=again.covariance)
     note = f"{path}: no covariance stored (format version {profile.info.format_version}); taken from its source session {session}"
+    # The covariance came from the session: the history names it beside the profile.
+    source = {**source, "covariance_from": provenance.source(session)}
     return Demonstration(path, recomputed, source, (*warnings, note))
 
 

@@ -5,7 +5,7 @@ that made it::
 
     {"operation": "compute" | "compose" | "edit" | "refine",
      "arguments": {...},                       # what the operation was given
-     "sources": [{"path": ..., "sha256": ..., "history": [...]}, ...],
+     "sources": [{"path": ..., "absolute_path": ..., "sha256": ..., "history": [...]}, ...],
      "software_version": "0.1.0", "time": "2026-12-15T03:00:00+00:00"}
 
 A source that is itself a profile carries its own history, so the whole tree back to the
@@ -138,9 +138,11 @@ def _lower_this_threads_priority() -> None:
 def source(
     path: str | Path, sha256: str | None = None, history: Sequence[dict[str, Any]] = ()
 ) -> dict[str, Any]:
-    """A history source: its path, SHA-256 (computed when not given) and own history."""
+    """A history source: its path as given and absolute (a moved folder is still found by
+    name and hash), its SHA-256 (computed when not given) and its own history."""
     entry: dict[str, Any] = {
         "path": str(path),
+        "absolute_path": str(Path(path).resolve()),
         "sha256": sha256 if sha256 is not None else file_sha256(path),
     }
     if history:

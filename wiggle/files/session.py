@@ -20,7 +20,8 @@ Layout (HDF5; SI units, base frame REP-103, quaternions (x, y, z, w), matrices r
                                          edges of button 1; device_warning;
                                          overwrite_start / overwrite_end (button 2
                                          held, with a prior: see wiggle.refine)
-    attrs prior, prior_sha256            the profile refined (record --prior), if any
+    attrs prior, prior_sha256, prior_given   the profile refined (record --prior), if any:
+                                         absolute path, SHA-256, the path as given
     /references/      the reference set used, when there was one
 
 Sessions are written for crash safety: HDF5 ``libver="latest"`` with SWMR after every
@@ -224,9 +225,12 @@ class SessionInfo:
     software_version: str = ""
     #: Why the recording ended, as the recorder stored it ("" when not stored).
     stop_reason: str = ""
-    #: The prior profile refined by this recording (``record --prior``) and its SHA-256.
+    #: The prior profile refined by this recording (``record --prior``): its absolute path,
+    #: its SHA-256, and the path as it was given (relative to where the command ran), so a
+    #: moved folder can still be resolved by name and hash.
     prior: str = ""
     prior_sha256: str = ""
+    prior_given: str = ""
 
 
 @dataclass(frozen=True)
@@ -309,6 +313,7 @@ class SessionReader:
             stop_reason="recording ended by a failed write",
             prior=_header(h, "prior", str, path, ""),
             prior_sha256=_header(h, "prior_sha256", str, path, ""),
+            prior_given=_header(h, "prior_given", str, path, ""),
         )
         t, kind, trial, reference = raw.events
         check_finite(t, path, "raw log events")
@@ -360,6 +365,7 @@ class SessionReader:
             stop_reason=attr_str(f, "stop_reason"),
             prior=attr_str(f, "prior"),
             prior_sha256=attr_str(f, "prior_sha256"),
+            prior_given=attr_str(f, "prior_given"),
         )
         self.events = _read_events(f, path)
         self.references = _read_references(f, path)
@@ -555,6 +561,7 @@ class SessionWriter:
         if info.prior:
             f.attrs["prior"] = info.prior
             f.attrs["prior_sha256"] = info.prior_sha256
+            f.attrs["prior_given"] = info.prior_given or info.prior
         g = f.create_group("samples")
         self._ds = {}
         for name, tail, dtype, units, _required in SAMPLE_FIELDS:
@@ -597,6 +604,7 @@ class SessionWriter:
                 "orientation": orientation,
                 "prior": info.prior,
                 "prior_sha256": info.prior_sha256,
+                "prior_given": info.prior_given,
             }
             self._raw = RawLogWriter(raw_log_path(self.path), header)
         f.swmr_mode = True
