@@ -255,3 +255,26 @@ def test_button_held_at_start_is_no_press(tmp_path):
     s = read_session(out)
     assert list(s.events.kind) == ["trial_start", "trial_end", "trial_start"]
     np.testing.assert_allclose(s.events.t[1], 1.2)
+
+
+class RampingDevice(ScriptedDevice):
+    """A device that ramps its force in over its first 40 readings, as a Touch ramps in at
+    the start: it applies only ``gain`` of what it is sent."""
+
+    def force_gain(self) -> float:
+        return min(1.0, self.k / 40.0)
+
+
+def test_the_session_stores_the_force_the_device_applied(tmp_path):
+    """While the device ramps its force, the stored force is what it applied (the command
+    times its gain), not the command: the row the hand felt."""
+    n = 80
+    dev = RampingDevice(np.tile([0.03, 0.0, 0.0], (n, 1)), np.zeros(n))
+    out = tmp_path / "s.h5"
+    Recorder(dev, Params(), out, options=RecordOptions(realtime=False)).run()
+    sent = np.array(dev.forces[:n])
+    stored = read_session(out).samples.force[:n]
+    gain = np.minimum(1.0, np.arange(1, n + 1) / 40.0)  # after the k-th read
+    np.testing.assert_allclose(stored, sent * gain[:, None], rtol=1e-12, atol=1e-15)
+    assert np.abs(stored[:39, 0]).max() < np.abs(sent[:39, 0]).min()  # less, while it ramps
+    np.testing.assert_allclose(stored[40:], sent[40:])  # all of it once ramped in

@@ -363,6 +363,7 @@ class Recorder:
         take_warnings = getattr(self.source, "take_warnings", None)
         n_warnings = 0
         refining = None if self.prior is None else LiveRefinement(self.prior, window / rate)
+        force_gain = getattr(self.source, "force_gain", None)
         overwriting = False
 
         def warning_event(w: Any, at: float) -> None:
@@ -447,6 +448,9 @@ class Recorder:
                 except DeviceLost as exc:
                     reason = f"device lost: {exc}"
                     break
+                # What the device applies: the command times its ramp gain (the session's
+                # force is the force felt, not the one asked for).
+                applied = force if force_gain is None else force * force_gain()
 
                 if buf.full:
                     buf.make_room()
@@ -459,7 +463,7 @@ class Recorder:
                     buf.ee_orientation[i] = self.trajectory.orientation_at(np.array([t]))[0]
                 buf.buttons[i] = sample.buttons
                 buf.stiffness[i] = stiff
-                buf.force[i] = force
+                buf.force[i] = applied
                 buf.n += 1
                 if fresh:
                     buf.confirmed = buf.n

@@ -689,3 +689,29 @@ def test_ramps_are_in_ticks_of_the_reported_update_rate(stub, make_source, backe
     falling = -np.diff(ramp)
     np.testing.assert_allclose(falling.max(), 0.6 / (0.2 * 500), rtol=1e-9)  # 100 ticks
     assert abs(np.count_nonzero(falling > 1e-12) - 100) <= 1  # rounding of the last step
+
+
+def test_force_gain_is_the_share_the_device_applies(stub, make_source, backend):
+    """``force_gain()`` reads the servo's ramp gain: below 1 while the force ramps in at the
+    start, and the force the stub was set to is that share of the command, to within the
+    ramp's steps between the two reads (the servo keeps ticking)."""
+    src = make_source(backend=backend, force_ramp_s=0.5)
+    assert src.force_gain() == 0.0  # not started: nothing applied
+    src.start()
+    f = np.array([0.0, 0.4, 0.0])
+    src.send_force(f)
+    seen = []
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline:
+        g = src.force_gain()
+        applied = float(np.linalg.norm(stub.force()))
+        seen.append((g, applied))
+        if g >= 1.0:
+            break
+        time.sleep(0.01)
+    gains = np.array([g for g, _ in seen])
+    assert gains[-1] == 1.0 and (gains[:-1] < 1.0).all() and len(gains) > 10  # a ramp
+    assert np.all(np.diff(gains) >= 0)
+    step = 0.4 / (0.5 * 1000)  # one servo tick's ramp at 1 kHz
+    for g, applied in seen[1:-1]:
+        assert abs(applied - g * 0.4) <= 20 * step  # the reads are a few ticks apart

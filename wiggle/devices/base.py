@@ -120,6 +120,11 @@ class DeviceSource(Protocol):
     def send_force(self, force: np.ndarray) -> None:
         """Command the force (3,) N in the device frame (already clamped)."""
 
+    # Optional: ``force_gain() -> float``, the share of the commanded force the device
+    # applies now, in [0, 1]: below 1 while it ramps its force (OpenHaptics: in at the
+    # start and after a force error, out at the stop). A source without it applies the
+    # whole force (the recorder takes 1).
+
     def observe(self, view: OperatorView) -> None:
         """What the operator sees; only the simulated operator reacts to it."""
 

@@ -493,6 +493,14 @@ class OpenHapticsSource:
             raise ValueError(f"{self.name}: force must be 3 finite numbers (N), got {force!r}")
         self._exchange.command(float(f[0]), float(f[1]), float(f[2]))
 
+    def force_gain(self) -> float:
+        """The servo's ramp gain on its latest tick, in [0, 1]: the share of the commanded
+        force the device applies (it ramps in at the start and after a force error, out at
+        the stop; hd_servo.c). An aligned double, written by the servo thread only."""
+        if not self._started:
+            return 0.0
+        return float(self._exchange.state.gain)
+
     def observe(self, view: OperatorView) -> None:
         """Nothing: the operator looks at the screen, not at us."""
 

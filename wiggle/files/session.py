@@ -104,7 +104,8 @@ class Samples:
     device : (N, 3) m, device frame, or None when not recorded.
     buttons : (N,) uint32 bitmask.
     stiffness : (N, 3, 3) N/m live K, or None.
-    force : (N, 3) N, device frame, or None.
+    force : (N, 3) N, device frame, or None: the force the device applied (the command
+        times the device's ramp gain while it ramps, ``force_gain``), what the hand felt.
     ee_orientation : (N, 4) end-effector orientation, quaternion (x, y, z, w), base frame,
         or None when unknown.
     """
