@@ -40,6 +40,11 @@ def columns(n: int, seed: int = 0) -> dict[str, np.ndarray]:
     out["valid"] = rng.random(n) > 0.3
     for name in ("rotation", "orientation"):  # unit quaternions, as read_profile checks
         out[name] /= np.linalg.norm(out[name], axis=1, keepdims=True)
+    # symmetric positive definite K within the default bounds, as read_profile checks
+    q, _ = np.linalg.qr(rng.normal(size=(n, 3, 3)))
+    lam = rng.uniform(150.0, 950.0, size=(n, 3))
+    out["stiffness"] = (q * lam[:, None, :]) @ np.swapaxes(q, 1, 2)
+    out["stiffness"] = 0.5 * (out["stiffness"] + np.swapaxes(out["stiffness"], 1, 2))
     return out
 
 

@@ -360,6 +360,61 @@ def read_profile(path: str | Path) -> Profile:
         raise InputError(path, f"damaged HDF5 file ({reason})") from None
 
 
+#: K counts as symmetric when ``|K - Kᵀ|`` is at most this share of ``|K|`` (rounding).
+SYMMETRY_RTOL = 1e-9
+#: Eigenvalues may pass the file's own [K_min, K_max] by this share (rounding).
+BOUNDS_RTOL = 1e-6
+
+
+def check_stiffness(
+    stiffness: np.ndarray, params: dict[str, Any] | None, path: Path | None, where: str
+) -> None:
+    """Every K (N, 3, 3) N/m symmetric, positive definite and within the parameters'
+    ``[k_min_n_per_m, k_max_n_per_m]``: the one check of what a profile may hold, made by
+    :func:`read_profile` and :func:`write_profile` (an operator would feel any other K).
+
+    Raises
+    ------
+    InputError
+        naming the first row that is not, and what it is.
+    """
+    k = np.asarray(stiffness, dtype=np.float64)
+    if len(k) == 0:
+        return
+    scale = np.maximum(np.abs(k).max(axis=(1, 2)), 1e-300)
+    asym = np.abs(k - np.swapaxes(k, 1, 2)).max(axis=(1, 2)) / scale
+    bad = np.flatnonzero(asym > SYMMETRY_RTOL)
+    if len(bad):
+        raise InputError(
+            path,
+            f"K is not symmetric (relative asymmetry {asym[bad[0]]:.3g})",
+            f"{where}, row {bad[0]}",
+        )
+    eig = np.linalg.eigvalsh(0.5 * (k + np.swapaxes(k, 1, 2)))
+    bad = np.flatnonzero(eig[:, 0] <= 0.0)
+    if len(bad):
+        raise InputError(
+            path,
+            f"K is not positive definite (smallest eigenvalue {eig[bad[0], 0]:.6g} N/m)",
+            f"{where}, row {bad[0]}",
+        )
+    method = params.get("method") if isinstance(params, dict) else None
+    method = method if isinstance(method, dict) else {}  # damaged parameters: no bounds
+    lo, hi = method.get("k_min_n_per_m"), method.get("k_max_n_per_m")
+    if isinstance(lo, int | float) and isinstance(hi, int | float) and 0 < lo <= hi:
+        out = np.flatnonzero(
+            (eig[:, 0] < lo * (1 - BOUNDS_RTOL)) | (eig[:, -1] > hi * (1 + BOUNDS_RTOL))
+        )
+        if len(out):
+            r = out[0]
+            raise InputError(
+                path,
+                f"K has principal stiffnesses {eig[r, 0]:.6g}-{eig[r, -1]:.6g} N/m, outside "
+                f"the file's own bounds [{lo:g}, {hi:g}] N/m",
+                f"{where}, row {r}",
+            )
+
+
 def _read_profile(path: Path) -> Profile:
     with open_wiggle_file(path, FORMAT, FORMAT_VERSION) as f:
         data = {}
@@ -405,6 +460,7 @@ def _read_profile(path: Path) -> Profile:
         )
         trials = _read_trials(f, path) if "trials" in f else ()
         references = attr_json(f["references"], "set", path) if "references" in f else None
+    check_stiffness(data["stiffness"], info.params, path, "dataset /stiffness")
     return Profile(**data, info=info, trials=trials, references=references, path=path)
 
 
@@ -463,9 +519,11 @@ def write_profile(
 ) -> Path:
     """Write a whole in-memory profile to ``path`` (temporary file, then renamed).
 
-    Refuses an existing ``path`` without ``force`` and a ``path`` that is one of ``inputs``.
+    Refuses an existing ``path`` without ``force``, a ``path`` that is one of ``inputs``,
+    and a profile whose K a reader would refuse (:func:`check_stiffness`).
     """
     path = check_output(Path(path), force, inputs=inputs)
+    check_stiffness(profile.stiffness, profile.info.params, path, "stiffness to write")
     with atomic_output(path, force) as tmp:
         writer = ProfileWriter(
             tmp,
