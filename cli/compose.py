@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import typer
@@ -39,8 +40,19 @@ def compose(
         raise typer.BadParameter(f"expected time or path, got {align!r}", param_hint="--align")
     if len(inputs) < 2:
         raise typer.BadParameter("give at least two demonstrations", param_hint="INPUTS")
+    if not math.isfinite(tolerance):
+        raise typer.BadParameter(
+            f"must be a finite distance, got {tolerance}", param_hint="--tolerance"
+        )
     if (reference is None) != (references is None) and reference is not None:
         raise typer.BadParameter("--reference needs --references", param_hint="--reference")
+    if references is not None and reference is None:
+        # Silently ignored before: the set names the trial's reference only with --reference.
+        raise typer.BadParameter(
+            "--references needs --reference ID (the reference the composed trial is scored "
+            "against)",
+            param_hint="--references",
+        )
     refs = load_reference_set(references) if references is not None else None
     result = compose_files(inputs, output, align, tolerance, refs, reference, force)  # type: ignore[arg-type]
     for w in result.warnings:

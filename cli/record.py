@@ -159,13 +159,17 @@ def run_record(
             raise typer.BadParameter(
                 f"{source} is a live device and cannot run --fast", param_hint="--fast"
             )
-        options = RecordOptions(
-            duration_s=duration,
-            realtime=realtime,
-            feedback=feedback,
-            participant=participant,
-            seed=-1 if seed is None else seed,
-        )
+        try:
+            options = RecordOptions(
+                duration_s=duration,
+                realtime=realtime,
+                feedback=feedback,
+                participant=participant,
+                seed=-1 if seed is None else seed,
+            )
+        except ValueError as exc:
+            name, _, message = str(exc).partition(": ")
+            raise typer.BadParameter(message, param_hint=name) from None
         recorder = Recorder(
             dev, p, output, refs, traj, options, prior=Prior.load(prior) if prior else None
         )

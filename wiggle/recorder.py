@@ -30,6 +30,7 @@ import numpy as np
 from wiggle.devices.base import DeviceLost, DeviceSource, OperatorView
 from wiggle.files.csv_import import Trajectory
 from wiggle.files.session import BUTTON_DONE, Samples, SessionInfo, SessionWriter
+from wiggle.limits import MAX_TIME_S
 from wiggle.method.haptics import haptic_stiffness, marker_from_device, restoring_force
 from wiggle.method.kernel import LiveStiffness
 from wiggle.method.stiffness import StiffnessSample, principal_from_stiffness
@@ -68,6 +69,12 @@ class RecordOptions:
     seed: int = -1
     flush_interval_s: float = 0.5
     status_interval_s: float = 0.1
+
+    def __post_init__(self) -> None:
+        d = self.duration_s
+        if d is not None and not (math.isfinite(d) and 0.0 < d <= MAX_TIME_S):
+            # Before any work: an endless --fast run would fill the disk.
+            raise ValueError(f"--duration: expected 0 < seconds <= {MAX_TIME_S:g}, got {d:g}")
 
 
 @dataclass(frozen=True)

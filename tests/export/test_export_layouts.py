@@ -773,3 +773,17 @@ def test_a_bag_export_refuses_to_overwrite_its_controller_configuration(posed, t
     res = invoke(posed, "-o", tmp_path / "m.bag", "--layout", "mayr", "--diagonal-only")
     assert res.exit_code == 1 and "m.bag.controller.yaml" in str(res.exception)
     assert yaml_file.read_text() == "mine\n" and not (tmp_path / "m.bag").exists()
+
+
+@pytest.mark.parametrize(
+    "name", ["/my ctrl", "/a\nb", "/contrôleur", "//a", "/a%b", "/1abc", "/a/", "/a__b", "/a/2b"]
+)
+def test_a_namespace_ros_would_refuse_is_a_usage_error(posed, tmp_path, name):
+    res = invoke(posed, "-o", tmp_path / "b", "--namespace", name)
+    assert res.exit_code == 2 and "not a ROS name" in " ".join(res.output.split())
+    assert not (tmp_path / "b").exists()
+
+
+def test_a_ros_namespace_is_taken(posed, tmp_path):
+    res = invoke(posed, "-o", tmp_path / "b", "--namespace", "/robot_1/impedance", "--clamp")
+    assert res.exit_code == 0, res.output

@@ -260,6 +260,12 @@ class ExportOptions:
             raise ValueError("--frame-id: must not be empty")
         if self.namespace is not None and not self.namespace.startswith("/"):
             raise ValueError(f"--namespace: must start with '/', got {self.namespace!r}")
+        if self.namespace is not None and not _ros_namespace(self.namespace):
+            raise ValueError(
+                f"--namespace: {self.namespace!r} is not a ROS name: '/'-separated tokens of "
+                "letters, digits and '_', each starting with a letter, no '//' or '__', no "
+                "'/' at the end (ROS 1 wiki Names; ROS 2 design, Topic and Service name rules)"
+            )
         start_ns(self.start_time)  # validates
         if self.stiffness_frame not in ("base", "ee"):
             raise ValueError(
@@ -313,6 +319,13 @@ class ExportOptions:
         if self.format == "diagonal":
             return True
         return self.format in BAG_FORMATS and LAYOUTS[self.layout].diagonal
+
+
+def _ros_namespace(name: str) -> bool:
+    """A fully qualified ROS graph name both ROS 1 and ROS 2 accept (``/a/b_c``)."""
+    import re
+
+    return bool(re.fullmatch(r"(/[A-Za-z][A-Za-z0-9_]*)+", name)) and "__" not in name
 
 
 def start_ns(start_time: str, now_ns: int | None = None) -> int | None:

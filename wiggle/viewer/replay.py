@@ -43,6 +43,8 @@ from wiggle.viewer import require_rerun, scene
 from wiggle.viewer.sink import check_sink, recording
 
 RATE_3D_HZ = 30.0
+#: The most ellipsoids a trail (``every_s``) draws: more is no picture, only memory.
+MAX_TRAIL = 10_000
 #: How long a trial's press ellipsoid and scores stay on screen (at most until the next
 #: trial starts), s.
 PRESS_HOLD_S = 2.0
@@ -80,6 +82,17 @@ def view_files(
     paths = [Path(p) for p in paths]
     check_sink(sink, force, inputs=paths)  # before any work
     loaded = [_load(p) for p in paths]  # every input read before anything is written
+    if every_s is not None and every_s > 0:
+        for item in loaded:
+            t = np.asarray(item.profile.t)
+            count = (t[-1] - t[0]) / every_s + 1 if len(t) else 0
+            if not count <= MAX_TRAIL:
+                raise InputError(
+                    item.path,
+                    f"--every {every_s:g} s makes {count:.3g} ellipsoids over its "
+                    f"{t[-1] - t[0]:g} s; at most {MAX_TRAIL} (--every "
+                    f"{(t[-1] - t[0]) / (MAX_TRAIL - 1):.3g} or more)",
+                )
     if at_m is not None:
         for item in loaded:
             item.offset = np.asarray(at_m, dtype=float) - item.position[0]
