@@ -274,6 +274,8 @@ class Recorder:
         self.references = references
         # A retake follows its prior's path: taken from the prior, or a given one checked.
         self.trajectory = trajectory if prior is None else prior.retake_trajectory(trajectory)
+        if prior is not None:
+            prior.check_bounds(params)
         self.options = options or RecordOptions()
         self.ee_m = np.zeros(3) if ee_m is None else np.asarray(ee_m, dtype=float)
         self._stop = threading.Event()

@@ -129,6 +129,26 @@ class Prior:
             )
         return given
 
+    def check_bounds(self, params: Params) -> None:
+        """Refuse a prior whose stiffness bounds are not the recording's: the refined K
+        would leave the session's own ``[K_min, K_max]`` (or not reach it).
+
+        Raises
+        ------
+        InputError
+            naming both bounds.
+        """
+        a, b = self.params.method, params.method
+        mine = (a.k_min_n_per_m, a.k_max_n_per_m)
+        theirs = (b.k_min_n_per_m, b.k_max_n_per_m)
+        if not np.allclose(mine, theirs, rtol=1e-12, atol=0.0):
+            raise InputError(
+                self.path,
+                f"the prior's stiffness bounds [{mine[0]:g}, {mine[1]:g}] N/m are not this "
+                f"recording's [{theirs[0]:g}, {theirs[1]:g}] N/m: record with the parameters "
+                "the prior was made with (--params)",
+            )
+
     def stiffness_at(self, t: float) -> np.ndarray:
         """(3, 3) K in N/m at time ``t`` (s): log-Euclidean between rows, held at the ends;
         a row's own K at its time exactly (what :func:`columns_at` gives too)."""

@@ -40,6 +40,7 @@ from wiggle.files.profile_columns import (
     columns_from_stiffness,
     loggable_covariance,
 )
+from wiggle.limits import MAX_RATE_HZ, MAX_TIME_S
 from wiggle.method.blend import blend, low_pass, span_weight
 from wiggle.params import Params
 
@@ -163,6 +164,18 @@ def time_scale(profile: Profile, op: TimeScale) -> Profile:
     t = t0 + f * (profile.t - t0)
     if not np.all(np.diff(t) > 0):
         raise InputError(profile.path, f"--time-scale {f:g} makes two rows' times equal")
+    # The limits of every file a command reads hold for what it writes too.
+    rate = profile.info.rate_hz / f
+    if rate > MAX_RATE_HZ:
+        raise InputError(
+            profile.path,
+            f"--time-scale {f:g} makes its rate {rate:g} Hz, above the limit {MAX_RATE_HZ:g} Hz",
+        )
+    if len(t) and not (abs(t[0]) <= MAX_TIME_S and abs(t[-1]) <= MAX_TIME_S):
+        raise InputError(
+            profile.path,
+            f"--time-scale {f:g} puts its times past the limit of {MAX_TIME_S:g} s",
+        )
     trials = tuple(
         dataclasses.replace(tr, t_start=t0 + f * (tr.t_start - t0), t_end=t0 + f * (tr.t_end - t0))
         for tr in profile.trials

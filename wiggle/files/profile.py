@@ -55,7 +55,7 @@ from wiggle.files.h5format import (
 )
 from wiggle.files.output import atomic_output, check_output
 from wiggle.files.session import Trial, write_references
-from wiggle.limits import MAX_POSITION_M, MAX_STIFFNESS_N_PER_M, MAX_TIME_S
+from wiggle.limits import MAX_POSITION_M, MAX_RATE_HZ, MAX_STIFFNESS_N_PER_M, MAX_TIME_S
 
 FORMAT = "wiggle-profile"
 #: Version 2 added ``/orientation``, version 3 ``/covariance`` and ``history``; older files
@@ -461,6 +461,12 @@ def _read_profile(path: Path) -> Profile:
         trials = _read_trials(f, path) if "trials" in f else ()
         references = attr_json(f["references"], "set", path) if "references" in f else None
     check_stiffness(data["stiffness"], info.params, path, "dataset /stiffness")
+    if not 0.0 <= info.rate_hz <= MAX_RATE_HZ:
+        raise InputError(
+            path,
+            f"rate {info.rate_hz:g} Hz is outside [0, {MAX_RATE_HZ:g}] Hz",
+            "attribute rate_hz",
+        )
     return Profile(**data, info=info, trials=trials, references=references, path=path)
 
 
