@@ -25,7 +25,17 @@ def check_output(path: str | Path, force: bool, inputs: Sequence[str | Path | No
     if path.is_dir():
         raise InputError(path, "is a directory; give a file name for the output")
     refuse_inputs(path, inputs)
-    if path.exists() and not force:
+    if path.is_symlink() and not path.exists():
+        # A dangling link is a name that exists: it is replaced (by a file, not written
+        # through) only with --force, like any existing output.
+        target = os.readlink(path)
+        if not force:
+            raise InputError(
+                path,
+                f"is a symbolic link to {target}, which does not exist; it is replaced by the "
+                "output only with --force",
+            )
+    elif path.exists() and not force:
         raise OutputExistsError(path)
     if not path.parent.exists():
         raise InputError(path, f"output directory {path.parent} does not exist")
