@@ -66,7 +66,11 @@ def read_table(
     """
     path = Path(path)
     text = _read_text(path)
-    lines = text.splitlines()
+    # Lines end at "\n" (and "\r\n") only: str.splitlines also breaks at form feeds and
+    # U+2028 inside a comment, and every later line number would be off.
+    lines = [line.removesuffix("\r") for line in text.split("\n")]
+    if lines and lines[-1] == "":
+        lines.pop()
     header_idx = next(
         (i for i, line in enumerate(lines) if line.strip() and not line.lstrip().startswith("#")),
         None,
