@@ -10,10 +10,12 @@ its command is invoked or its own ``--help`` is asked for.
 
 from __future__ import annotations
 
+import difflib
 import importlib
 from typing import Any
 
 import typer
+from typer._click import exceptions as click_exceptions
 from typer.core import TyperCommand, TyperGroup
 
 from wiggle import __version__
@@ -143,7 +145,15 @@ class LazyGroup(TyperGroup):
     def resolve_command(self, ctx: Any, args: list[str]) -> Any:
         if args and args[0] in COMMANDS and args[0] not in self.commands:
             self.commands[args[0]] = load_command(args[0])
-        return super().resolve_command(ctx, args)
+        try:
+            return super().resolve_command(ctx, args)
+        except click_exceptions.UsageError as exc:
+            # typer suggests from the commands loaded so far: none here, so from the list
+            close = difflib.get_close_matches(args[0], COMMANDS) if args else []
+            if close and "Did you mean" not in exc.message:
+                names = ", ".join(repr(c) for c in close)
+                exc.message = f"{exc.message.rstrip('.')}. Did you mean {names}?"
+            raise
 
 
 app = typer.Typer(

@@ -91,6 +91,15 @@ class Table(RichTable):
             header_style=self.header_style,
             title_style=self.title_style,
             caption_style=self.caption_style,
+            show_edge=self.show_edge,
+            pad_edge=self.pad_edge,
+            padding=self.padding,
+            collapse_padding=self.collapse_padding,
+            expand=self.expand,
+            leading=self.leading,
+            row_styles=self.row_styles,
+            border_style=self.border_style,
+            safe_box=self.safe_box,
         )
         columns = [self.columns[k] for k in indices]
         for column in columns:
@@ -104,7 +113,12 @@ class Table(RichTable):
                 no_wrap=column.no_wrap,
             )
         for row in range(self.row_count):
-            part.add_row(*(column._cells[row] for column in columns))
+            meta = self.rows[row]  # its style and section end, as in the whole table
+            part.add_row(
+                *(column._cells[row] for column in columns),
+                style=meta.style,
+                end_section=meta.end_section,
+            )
         return part
 
 

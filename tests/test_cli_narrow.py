@@ -53,3 +53,24 @@ def test_a_preset_is_named_not_its_installed_path(study):
     _, stdout = study
     flat = " ".join(stdout.replace("│", " ").split())
     assert "preset study-icar2021" in flat and "site-packages" not in stdout
+
+
+def test_a_table_wrapped_in_parts_keeps_its_sections_and_row_styles():
+    from rich.console import Console
+
+    from wiggle_cli.tables import Table
+
+    t = Table(title="t", pad_edge=False)
+    for name in ["name", *(f"value {k}" for k in range(8))]:
+        t.add_column(name)
+    t.add_row("a", *(f"{k}.125" for k in range(8)), end_section=True)
+    t.add_row("b", *(f"{k}.5" for k in range(8)), style="red")
+    console = Console(width=50, record=True, force_terminal=True, color_system="truecolor")
+    console.print(t)
+    text = console.export_text(clear=False)
+    assert text.count("name") >= 2  # wrapped: the first column in front of each part
+    for k in range(8):
+        assert f"{k}.125" in text and f"{k}.5" in text  # whole
+    assert text.count("├") >= 2  # the section line after row a, in every part
+    styled = console.export_text(styles=True)
+    assert styled.count("\x1b[31m") >= 2  # row b red in both parts

@@ -787,3 +787,25 @@ def test_a_namespace_ros_would_refuse_is_a_usage_error(posed, tmp_path, name):
 def test_a_ros_namespace_is_taken(posed, tmp_path):
     res = invoke(posed, "-o", tmp_path / "b", "--namespace", "/robot_1/impedance", "--clamp")
     assert res.exit_code == 0, res.output
+
+
+def test_ramp_in_edges_are_refused_before_work(posed, tmp_path):
+    # the ramp takes times before the first sample: not with the profile's own times
+    res = invoke(
+        posed, "-o", tmp_path / "m", "--layout", "mayr", "--ramp-in", "1", "--start-time", "0"
+    )
+    assert res.exit_code == 2 and "--start-time 0" in " ".join(res.output.split())
+    # Mayr's filter cannot go below its clamped step: 0.073 s at 500 Hz is refused
+    res = invoke(posed, "-o", tmp_path / "m", "--layout", "mayr", "--filter-time-constant", "0.073")
+    assert res.exit_code == 2 and "at least 0.073" in " ".join(res.output.split())
+    assert not list(tmp_path.iterdir())
+
+
+def test_mayr_s_shortest_time_constant_is_its_clamped_step():
+    """filterStep with p clamped at 0.999999, written out: its time constant at 500 Hz."""
+    from wiggle.export.targets import MAYR_MIN_TIME_CONSTANT_S
+
+    kappa = -1 / np.log(1 - 0.999999)
+    step = 1 / (kappa * 500 + 1)
+    assert MAYR_MIN_TIME_CONSTANT_S == pytest.approx(-1 / (500 * np.log(1 - step)), rel=1e-12)
+    assert 0.0733 < MAYR_MIN_TIME_CONSTANT_S < 0.0735

@@ -102,3 +102,20 @@ def test_no_display_is_one_line_at_once(command, profile, tmp_path):
     assert time.monotonic() - started < 20  # at once: not the 30 s recording, not a hang
     assert_one_line_error(res, "no display", "web")
     assert not session.exists()  # nothing recorded without the view asked for
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_an_aborted_recording_leaves_no_web_server():
+    """A recording that fails or is interrupted aborts its viewer (the viewer's process is
+    killed); the web server that process started, in a session of its own, goes too."""
+    from wiggle.viewer.live import LiveViewer
+    from wiggle.viewer.scene import ViewGeometry
+
+    before = rerun_processes()
+    viewer = LiveViewer("web", None, None, ViewGeometry(np.zeros(3), 1.0), 0.5)
+    assert rerun_processes() - before  # serving
+    viewer.abort()
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and rerun_processes() - before:
+        time.sleep(0.2)
+    assert not rerun_processes() - before

@@ -299,6 +299,11 @@ class ExportOptions:
             )
         if not (math.isfinite(self.ramp_in_s) and 0.0 <= self.ramp_in_s <= 60.0):
             raise ValueError(f"--ramp-in: expected 0-60 s, got {self.ramp_in_s:g}")
+        if self.ramp_in_s and self.start_time == "0":
+            raise ValueError(
+                "--ramp-in: the ramp comes before the profile's first sample, at negative "
+                "times: not with --start-time 0 (the profile's own times)"
+            )
         if self.ramp_in_s and TARGETS[self.target].initial_stiffness_n_per_m is None:
             stated = ", ".join(n for n, t in TARGETS.items() if t.initial_stiffness_n_per_m)
             raise ValueError(
@@ -667,6 +672,10 @@ def prepare(profile: Profile, options: ExportOptions) -> Prepared:
     else:
         output_rate = source_rate / options.time_scale
     if options.ramp_in_s:
+        if not output_rate > 0:
+            raise InputError(
+                path, "--ramp-in needs a sample rate: the profile states none, give --rate HZ"
+            )
         k_start = target.initial_stiffness_n_per_m * np.eye(3)  # type: ignore[operator]
         s = with_ramp_in(s, options.ramp_in_s, output_rate, k_start)
     if target.rate_hz is not None and abs(output_rate - target.rate_hz) > 1e-6 * target.rate_hz:

@@ -111,7 +111,13 @@ MAYR_FILTER = CommandFilter.from_time_constant(
     "500 Hz; the shipped 0.1/s is tau 9.49 s, ros1 3c6b616 ros.cpp l.172-177); "
     "cartesian_impedance_controller.cpp l.37-53 the filter",
 )
-MAYR_MIN_TIME_CONSTANT_S = -1.0 / math.log(1.0 - 0.999999)
+#: Its filterStep takes min(p, 0.999999): kappa >= -1 / ln(1e-6), the largest step per tick
+#: 1 / (kappa f + 1), and the shortest time constant -1 / (f ln(1 - step)) (about 0.0734 s at
+#: 500 Hz; slightly more than kappa, by half a tick).
+_MAYR_KAPPA_MIN = -1.0 / math.log(1.0 - 0.999999)
+MAYR_MIN_TIME_CONSTANT_S = -1.0 / (
+    MAYR_UPDATE_HZ * math.log1p(-1.0 / (_MAYR_KAPPA_MIN * MAYR_UPDATE_HZ + 1.0))
+)
 
 TARGETS: dict[str, Target] = {
     "generic": Target(

@@ -381,29 +381,50 @@ def check_stiffness(
     k = np.asarray(stiffness, dtype=np.float64)
     if len(k) == 0:
         return
-    scale = np.maximum(np.abs(k).max(axis=(1, 2)), 1e-300)
-    asym = np.abs(k - np.swapaxes(k, 1, 2)).max(axis=(1, 2)) / scale
-    bad = np.flatnonzero(asym > SYMMETRY_RTOL)
+    # On the nine (N,) components, not (N, 3, 3) temporaries: a million rows in ~0.1 s.
+    xx, yy, zz = k[:, 0, 0], k[:, 1, 1], k[:, 2, 2]
+    xy, yx, xz, zx, yz, zy = k[:, 0, 1], k[:, 1, 0], k[:, 0, 2], k[:, 2, 0], k[:, 1, 2], k[:, 2, 1]
+    scale = np.maximum.reduce(
+        [np.abs(xx), np.abs(yy), np.abs(zz), np.abs(xy), np.abs(xz), np.abs(yz)]
+    )
+    asym = np.maximum.reduce([np.abs(xy - yx), np.abs(xz - zx), np.abs(yz - zy)]) / np.maximum(
+        scale, 1e-300
+    )
+    bad = np.flatnonzero(~(asym <= SYMMETRY_RTOL))
     if len(bad):
         raise InputError(
             path,
             f"K is not symmetric (relative asymmetry {asym[bad[0]]:.3g})",
             f"{where}, row {bad[0]}",
         )
-    eig = np.linalg.eigvalsh(0.5 * (k + np.swapaxes(k, 1, 2)))
-    bad = np.flatnonzero(eig[:, 0] <= 0.0)
+    method = params.get("method") if isinstance(params, dict) else None
+    method = method if isinstance(method, dict) else {}  # damaged parameters: no bounds
+    lo, hi = method.get("k_min_n_per_m"), method.get("k_max_n_per_m")
+    bounded = all(isinstance(v, int | float) and not isinstance(v, bool) for v in (lo, hi))
+    bounded = bounded and 0 < lo <= hi  # type: ignore[operator]
+    # Gershgorin's discs bound every eigenvalue: rows whose discs lie inside the bounds (the
+    # warm-up's K_max I, most rows) need no eigenvalues; only the others are decomposed.
+    ax, ay, az = np.abs(xy), np.abs(xz), np.abs(yz)
+    low = np.minimum.reduce([xx - ax - ay, yy - ax - az, zz - ay - az])
+    high = np.maximum.reduce([xx + ax + ay, yy + ax + az, zz + ay + az])
+    floor = lo * (1 - BOUNDS_RTOL) if bounded else 0.0  # type: ignore[operator]
+    sure = (low > floor) & (low > 0.0)
+    if bounded:
+        sure &= high <= hi * (1 + BOUNDS_RTOL)  # type: ignore[operator]
+    rows = np.flatnonzero(~sure)
+    if not len(rows):
+        return
+    eig = np.linalg.eigvalsh(0.5 * (k[rows] + np.swapaxes(k[rows], 1, 2)))
+    bad = np.flatnonzero(~(eig[:, 0] > 0.0))
     if len(bad):
         raise InputError(
             path,
             f"K is not positive definite (smallest eigenvalue {eig[bad[0], 0]:.6g} N/m)",
-            f"{where}, row {bad[0]}",
+            f"{where}, row {rows[bad[0]]}",
         )
-    method = params.get("method") if isinstance(params, dict) else None
-    method = method if isinstance(method, dict) else {}  # damaged parameters: no bounds
-    lo, hi = method.get("k_min_n_per_m"), method.get("k_max_n_per_m")
-    if isinstance(lo, int | float) and isinstance(hi, int | float) and 0 < lo <= hi:
+    if bounded:
         out = np.flatnonzero(
-            (eig[:, 0] < lo * (1 - BOUNDS_RTOL)) | (eig[:, -1] > hi * (1 + BOUNDS_RTOL))
+            (eig[:, 0] < lo * (1 - BOUNDS_RTOL)) | (eig[:, -1] > hi * (1 + BOUNDS_RTOL))  # type: ignore[operator]
         )
         if len(out):
             r = out[0]
@@ -411,7 +432,7 @@ def check_stiffness(
                 path,
                 f"K has principal stiffnesses {eig[r, 0]:.6g}-{eig[r, -1]:.6g} N/m, outside "
                 f"the file's own bounds [{lo:g}, {hi:g}] N/m",
-                f"{where}, row {r}",
+                f"{where}, row {rows[r]}",
             )
 
 

@@ -25,7 +25,9 @@ from __future__ import annotations
 import collections
 import multiprocessing
 import os
+import signal
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -127,12 +129,13 @@ class LiveViewer:
         self._proc.daemon = True
         self._proc.start()
         child.close()
+        self._server_pid = 0  # the web server's process group, stopped with us whatever happens
         if not self._conn.poll(START_TIMEOUT_S):
             self._proc.kill()
             self._discard()
             raise ViewerUnavailable(f"the viewer did not start within {START_TIMEOUT_S:g} s")
         try:
-            kind, message = self._conn.recv()
+            kind, message, self._server_pid = self._conn.recv()
         except EOFError:
             kind, message = (
                 "error",
@@ -194,6 +197,15 @@ class LiveViewer:
         self._thread.join(timeout=5)
         self._proc.kill()
         self._proc.join(timeout=10)
+        if self._server_pid:
+            # The killed process cannot stop the web server it started in a session of its
+            # own: end that group here, so no server outlives the recording.
+            for sig in (signal.SIGTERM, signal.SIGKILL):
+                try:
+                    os.killpg(self._server_pid, sig)
+                except (ProcessLookupError, PermissionError):
+                    break
+                time.sleep(0.2)
         self._discard()
 
     def _discard(self) -> None:
@@ -211,12 +223,13 @@ def _serve(conn: Any, config: ViewerConfig) -> None:
     try:
         writer = _SceneWriter(config)
         server = writer.server
-        conn.send(("ready", writer.url))
+        web_pid = server.proc.pid if server is not None and config.sink == "web" else 0
+        conn.send(("ready", writer.url, web_pid))
     except ViewerUnavailable as exc:  # reported to the parent as one line
-        conn.send(("error", str(exc)))
+        conn.send(("error", str(exc), 0))
         return
     except Exception as exc:
-        conn.send(("error", f"cannot start the Rerun viewer ({exc})"))
+        conn.send(("error", f"cannot start the Rerun viewer ({exc})", 0))
         return
     ok = False
     try:
@@ -257,16 +270,22 @@ class _SceneWriter:
         else:
             assert config.tmp is not None
             self.rec.save(config.tmp, default_blueprint=bp)
-        scene.log_static(rr, self.rec, config.trajectory, config.view)
-        self._next_3d_t = -np.inf
-        self._reference_shown = False
-        self.arm = None
-        if config.robot is not None:
-            from wiggle.robot.model import load_arm
+        try:
+            scene.log_static(rr, self.rec, config.trajectory, config.view)
+            self._next_3d_t = -np.inf
+            self._reference_shown = False
+            self.arm = None
+            if config.robot is not None:
+                from wiggle.robot.model import load_arm
 
-            self.arm = load_arm(config.robot)
-            self._q = self.arm.ready
-            self._reached = False
+                self.arm = load_arm(config.robot)
+                self._q = self.arm.ready
+                self._reached = False
+
+        except BaseException:
+            if self.server is not None:  # a viewer started for nothing: stopped
+                self.server.stop()
+            raise
 
     def draw(self, frames: list[Any]) -> None:
         rr, rec = self.rr, self.rec
