@@ -37,3 +37,23 @@ def test_a_prior_with_other_bounds_is_refused(two, wiggle):
     )
     assert_one_line_error(res, "stiffness bounds [100, 5000]", "[100, 1000]")
     assert not (two / "r.h5").exists()
+
+
+def test_compose_of_a_single_common_sample_is_refused(tmp_path, wiggle):
+    """Two demonstrations that share one sample make no profile (export needs two rows)."""
+    import numpy as np
+    from conftest import write_csv
+
+    t = np.arange(200) / 100.0
+    rows = np.column_stack([t, 0.01 * np.sin(9 * t), np.zeros((200, 5))])
+    write_csv(tmp_path / "a.csv", "t,marker_x,marker_y,marker_z,ee_x,ee_y,ee_z", rows)
+    later = rows.copy()
+    later[:, 0] += t[-1]  # starts at a's last sample
+    write_csv(tmp_path / "b.csv", "t,marker_x,marker_y,marker_z,ee_x,ee_y,ee_z", later)
+    from wiggle.compute import compute_profile
+
+    compute_profile(tmp_path / "a.csv", tmp_path / "a.h5")
+    compute_profile(tmp_path / "b.csv", tmp_path / "b.h5")
+    res = wiggle("compose", tmp_path / "a.h5", tmp_path / "b.h5", "-o", tmp_path / "c.h5")
+    assert_one_line_error(res, "single sample", "at least 2")
+    assert not (tmp_path / "c.h5").exists()

@@ -205,10 +205,14 @@ def compose(
             frac, inside = _fractional_rows(s_ref, arc_length(p.position), "path", d.path)
         keep &= inside
         aligned.append((d, frac))
-    if not keep.any():
+    if keep.sum() < 2:
+        # One common sample is no profile: nothing could use it (export needs two).
+        what = "in time" if align == "time" else "along the path"
         raise InputError(
             demos[1].path,
-            f"does not overlap {first.path} ({'in time' if align == 'time' else 'along the path'})",
+            f"does not overlap {first.path} {what}"
+            if not keep.any()
+            else f"overlaps {first.path} {what} in a single sample; at least 2 are needed",
         )
     rows = np.flatnonzero(keep)
     sigma = ref.covariance[rows].copy()
