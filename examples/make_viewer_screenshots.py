@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import socket
 import subprocess
 import sys
 import tempfile
@@ -28,21 +27,15 @@ REPO = Path(__file__).resolve().parent.parent
 WIGGLE = str(Path(sys.executable).parent / "wiggle")
 
 
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def screenshot(rrd: Path, png: Path) -> None:
     """The whole window of the recording ``rrd`` at its end, as a 1280 x 720 PNG."""
     import rerun as rr
     from PIL import Image
 
-    from wiggle.viewer.process import rerun_binary
+    from wiggle.viewer.process import free_port, rerun_binary
 
     viewer = rr.Viewer.spawn(
-        headless=True, port=_port(), executable_path=rerun_binary(), hide_welcome_screen=True
+        headless=True, port=free_port(), executable_path=rerun_binary(), hide_welcome_screen=True
     )
     try:
         for _ in range(60):

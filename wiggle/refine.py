@@ -287,7 +287,6 @@ class NewPart:
     part of the last tick inside, after a release. Logarithms are taken only when used."""
 
     def __init__(self) -> None:
-        self._held: np.ndarray | None = None  # logm of the new part at the last inside tick
         self._before: np.ndarray | None = None  # the held part when this span was pressed
         self._last_k: np.ndarray | None = None  # the live K of the last inside tick (lazy)
         self._last_log: np.ndarray | None = None
@@ -304,7 +303,7 @@ class NewPart:
                 self._last_k, self._last_log = None, mixed
                 return lambda: mixed
             self._last_k, self._last_log = np.array(k_live, copy=True), None
-            return lambda: self._held_log()
+            return self._held_log
         self._was_inside = False
         return self._held_log
 

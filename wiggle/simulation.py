@@ -394,7 +394,7 @@ def _commands(source: Path, options: SimulateOptions, warnings: list[str]) -> tu
             prepared.damping,
             rate,
             _filter_step(target.command_filter, options.rate_hz),
-            _initial_kd(target.as_dict().get("initial_state")),
+            _target_initial_kd(target),
         )
         model = prepared.damping_model or options.damping
         return commands, {"damping": model.describe(), "placed": True}
@@ -490,15 +490,21 @@ def _sidecar_filter(
     (its ``executed`` block: the filter as given to the export), else the target's."""
     executed = meta.get("executed") if isinstance(meta, dict) else None
     if not isinstance(executed, dict):
-        return _filter_step(target.command_filter, tick_hz), _initial_kd(
-            target.as_dict().get("initial_state")
-        )
+        return _filter_step(target.command_filter, tick_hz), _target_initial_kd(target)
     f = executed.get("command_filter", {})
     try:
         command_filter = CommandFilter(float(f["step_per_tick"]), float(f["tick_hz"]), "sidecar")
     except (KeyError, TypeError, ValueError):
         command_filter = target.command_filter
     return _filter_step(command_filter, tick_hz), _initial_kd(executed.get("initial_state"))
+
+
+def _target_initial_kd(target: Target) -> np.ndarray | None:
+    """``[K | D]`` (3, 6) the target's controller holds when it starts, or None."""
+    k, d = target.initial_stiffness_n_per_m, target.initial_damping_n_s_per_m
+    if k is None or d is None:
+        return None
+    return np.hstack([k * np.eye(3), d * np.eye(3)])
 
 
 def _initial_kd(state: object) -> np.ndarray | None:

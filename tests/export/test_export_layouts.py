@@ -702,8 +702,6 @@ def mayr_step(p: float, f: float) -> float:
 def test_every_bag_has_the_controller_configuration_its_sidecar_assumes(posed, tmp_path):
     import yaml
 
-    from wiggle.robot.model import load_arm  # noqa: F401  (the sim extra is in dev)
-
     bags = {
         "mayr2": ("--layout", "mayr", "--diagonal-only", "--ramp-in", "1"),
         "mayr1.bag": ("--layout", "mayr", "--diagonal-only", "--ramp-in", "1", "--ros", "1"),

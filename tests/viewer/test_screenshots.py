@@ -7,7 +7,6 @@ captured on its own (``Viewer.save_screenshot(view_id=...)``), so no pixel box i
 
 from __future__ import annotations
 
-import socket
 import subprocess
 import sys
 import time
@@ -24,19 +23,13 @@ WIGGLE = str(Path(sys.executable).parent / "wiggle")
 BLUE = np.array([70, 130, 230])
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 @pytest.fixture
 def headless(tmp_path, monkeypatch):
     """A headless Rerun viewer with no stored layout of its own (a fresh home)."""
     monkeypatch.setenv("HOME", str(tmp_path / "home"))
     monkeypatch.setenv("XDG_DATA_HOME", str(tmp_path / "home" / "share"))
     monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path / "home" / "config"))
-    from wiggle.viewer.process import rerun_binary
+    from wiggle.viewer.process import free_port, rerun_binary
 
     # Nothing leaves loopback: no usage analytics (in this fresh home), no welcome screen
     # (it fetches the examples).
@@ -44,7 +37,7 @@ def headless(tmp_path, monkeypatch):
     try:
         viewer = rerun.Viewer.spawn(
             headless=True,
-            port=_free_port(),
+            port=free_port(),
             executable_path=rerun_binary(),
             hide_welcome_screen=True,
         )

@@ -116,11 +116,6 @@ class RunResult:
     limit_margin_rad: np.ndarray
 
 
-def stacked_initial(kd: np.ndarray) -> np.ndarray:
-    """A C-contiguous float copy of an initial ``[K | D]`` (3, 6)."""
-    return np.ascontiguousarray(kd, dtype=float).copy()
-
-
 def wxyz(xyzw: np.ndarray) -> np.ndarray:
     """(…, 4) quaternions (x, y, z, w) -> (w, x, y, z)."""
     return np.concatenate([xyzw[..., 3:], xyzw[..., :3]], axis=-1)
@@ -159,7 +154,11 @@ def execute(
     n, rate, a = len(commands), commands.rate_hz, commands.filter_step
     # The executed values start where the controller starts (its own state, else the first
     # command), and its filter moves them from there.
-    kd_run = kd[0].copy() if commands.initial_kd is None else stacked_initial(commands.initial_kd)
+    kd_run = (
+        kd[0].copy()
+        if commands.initial_kd is None
+        else np.array(commands.initial_kd, dtype=float, order="C")
+    )
     x_run, q_run = position[0].copy(), quat[0].copy()
     site, site_body = arm.site, int(m.site_bodyid[arm.site])
     # Pushes and windows as tick events, walked with a pointer each (they may overlap
