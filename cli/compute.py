@@ -7,12 +7,13 @@ from pathlib import Path
 import numpy as np
 import typer
 
-from wiggle.batch import compute_many
+from wiggle.batch import BatchResult, compute_many
 from wiggle.compute import ComputeSummary, compute_profile
 from wiggle.files.csv_import import Trajectory, load_trajectory
 from wiggle.files.parameters import load_params
 from wiggle.params import Params
 from wiggle_cli.console import err, fail, out, progress_bar, shown_origin, warn
+from wiggle_cli.entry import Interrupted
 from wiggle_cli.tables import Table
 
 PROGRESS_MIN_SAMPLES = 200_000
@@ -83,21 +84,27 @@ def _compute_many(
         fail(f"{out_dir}: is not a directory")
     # Made here (its parents too), as the user asked for it; nothing else is created.
     out_dir.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+
+    def done(r: BatchResult) -> None:
+        bar.advance(task)
+        if r.written:
+            written.append(r.output)
+
     try:
         with progress_bar("computing", enabled=True) as bar:
             task = bar.add_task("computing", total=len(inputs))
-            results = compute_many(
-                inputs,
-                out_dir,
-                params,
-                trajectory,
-                units,
-                force,
-                jobs,
-                lambda _r: bar.advance(task),
-            )
+            results = compute_many(inputs, out_dir, params, trajectory, units, force, jobs, done)
     except ValueError as exc:
         raise typer.BadParameter(str(exc)) from None
+    except Interrupted:
+        names = ", ".join(sorted(p.name for p in written)) or "none"
+        err.print(
+            f"finished before the interrupt: {len(written)} of {len(inputs)} ({names});"
+            " nothing else was written",
+            markup=False,
+        )
+        raise
     table = Table(title=f"{len(inputs)} sessions -> {out_dir}", title_justify="left")
     for col in ("input", "output", "samples", "valid", "principal K [N/m]"):
         table.add_column(col)

@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+import os
 import shutil
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import h5py
 import numpy as np
+import pytest
 
 from wiggle.compute import compute_profile
 
@@ -79,3 +83,61 @@ def test_usage_errors(tmp_path):
         res = subprocess.run([WIGGLE, "compute", *args], capture_output=True, text=True)
         assert res.returncode == 2, (args, res.stderr)
     assert not any(out.iterdir())
+
+
+def _long_inputs(tmp_path: Path, count: int) -> list[Path]:
+    """``count`` copies of a 200 s, 1 kHz session CSV: about a second of work each."""
+    n = 200_000
+    t = np.arange(n) / 1000.0
+    marker = np.random.default_rng(0).normal(0.0, 0.01, (n, 3))
+    rows = np.column_stack([t, marker, np.zeros((n, 3))])
+    first = tmp_path / "in0.csv"
+    np.savetxt(
+        first,
+        rows,
+        delimiter=",",
+        fmt="%.6g",
+        comments="",
+        header="t,marker_x,marker_y,marker_z,ee_x,ee_y,ee_z",
+    )
+    inputs = [first]
+    for i in range(1, count):
+        inputs.append(tmp_path / f"in{i}.csv")
+        shutil.copy(first, inputs[-1])
+    return inputs
+
+
+@pytest.mark.parametrize(
+    ("sig", "to_group", "status"),
+    [(signal.SIGINT, True, 130), (signal.SIGINT, False, 130), (signal.SIGTERM, False, 143)],
+)
+def test_an_interrupted_batch_stops_at_once(tmp_path, sig, to_group, status):
+    # Ctrl-C signals the whole process group (the workers too); `kill` only the parent.
+    inputs = _long_inputs(tmp_path, 6)
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        [WIGGLE, "compute", *map(str, inputs), "--out-dir", str(out), "--jobs", "2"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    deadline = time.monotonic() + 60
+    while not (out.is_dir() and any(p.suffix == ".h5" for p in out.iterdir())):
+        assert time.monotonic() < deadline and proc.poll() is None
+        time.sleep(0.02)
+    if to_group:
+        os.killpg(proc.pid, sig)
+    else:
+        proc.send_signal(sig)
+    _, stderr = proc.communicate(timeout=30)
+    assert proc.returncode == status, stderr
+    lines = stderr.splitlines()
+    assert sum("interrupted" in ln for ln in lines) == 1, stderr
+    (said,) = [ln for ln in lines if ln.startswith("finished before the interrupt")]
+    written = sorted(p.name for p in out.iterdir())  # temporaries (.part) included
+    # What it says it finished is exactly what is there, and the batch did not run on.
+    assert written == sorted(
+        n.strip(" ,()") for n in said.split("(")[1].split(";")[0].split(",")
+    ), stderr
+    assert 1 <= len(written) < len(inputs)

@@ -1,32 +1,60 @@
 """Many sessions at once: one profile per input, in parallel processes.
 
-A failure in one input is reported by name and does not lose the others' results.
+A failure in one input is reported by name and does not lose the others' results. An
+interrupt (SIGINT or SIGTERM, to this process or to the whole process group as Ctrl-C sends
+it) stops the batch at once: nothing is started after it, every running input is stopped
+(SIGTERM: its temporary file is removed, its output never appears) and the interrupt goes
+on to the caller, who has seen each finished input through ``on_done``.
+
+One worker process per input, at most ``jobs`` at a time, not a ``ProcessPoolExecutor``:
+the pool's workers take the next queued input after an interrupt, and its shutdown waits
+for all of them, so an interrupted batch ran on for seconds and wrote every profile.
 """
 
 from __future__ import annotations
 
+import contextlib
+import glob
+import multiprocessing
 import os
+import signal
+import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
+from multiprocessing.connection import Connection, wait
 from pathlib import Path
+from types import FrameType
 
 from wiggle.compute import ComputeSummary, compute_profile
 from wiggle.errors import WiggleError
 from wiggle.files.csv_import import Trajectory
+from wiggle.files.output import held_signals
 from wiggle.params import Params
 
 PROFILE_SUFFIX = ".profile.h5"
+#: How long a stopped worker gets to remove its temporary file before it is killed, s.
+STOP_GRACE_S = 0.5
+_STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
 
 
 @dataclass(frozen=True)
 class BatchResult:
-    """One input's outcome: its summary, or the one-line error that stopped it."""
+    """One input's outcome: its summary, or the one-line error that stopped it.
+
+    ``stopped_after_writing``: an interrupt stopped its worker after the profile was in
+    place but before it reported (no summary then, and the profile is complete).
+    """
 
     input: Path
     output: Path
     summary: ComputeSummary | None = None
     error: str | None = None
+    stopped_after_writing: bool = False
+
+    @property
+    def written(self) -> bool:
+        """Whether the profile is on disk under its final name."""
+        return self.summary is not None or self.stopped_after_writing
 
 
 def output_path(input_path: Path, out_dir: Path) -> Path:
@@ -104,14 +132,124 @@ def compute_many(
             if on_done:
                 on_done(results[i])
     else:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
-            futures = {
-                pool.submit(_one, p, o, params, trajectory, units, force): i
-                for i, (p, o) in enumerate(zip(paths, outputs, strict=True))
-            }
-            for fut in as_completed(futures):
-                i = futures[fut]
-                results[i] = fut.result()
-                if on_done:
-                    on_done(results[i])
+        args = (params, trajectory, units, force)
+
+        def finished(i: int, result: BatchResult) -> None:
+            results[i] = result
+            if on_done:
+                on_done(result)
+
+        _in_processes(list(zip(paths, outputs, strict=True)), args, jobs, finished)
     return [results[i] for i in range(len(paths))]
+
+
+def _quiet_stop(signum: int, _frame: FrameType | None) -> None:
+    """A worker's SIGINT/SIGTERM handler: leave by ``SystemExit`` (so ``finally`` clauses
+    remove the temporary file) without a word; the parent says what happened, once."""
+    from wiggle.files.output import defer_signal
+
+    if not defer_signal(signum):
+        raise SystemExit(128 + signum)
+
+
+def _worker(conn: Connection, input_path: Path, output: Path, args: tuple) -> None:
+    signal.signal(signal.SIGINT, _quiet_stop)
+    signal.signal(signal.SIGTERM, _quiet_stop)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)
+    try:
+        conn.send(_one(input_path, output, *args))
+    finally:
+        conn.close()
+
+
+def _in_processes(
+    work: list[tuple[Path, Path]],
+    args: tuple,
+    jobs: int,
+    finished: Callable[[int, BatchResult], None],
+) -> None:
+    """``finished(index, result)`` for each ``work`` item as it ends, ``jobs`` processes at
+    a time; on any exception (an interrupt) every running worker is stopped before it goes
+    on."""
+    # fork: a worker starts in milliseconds with everything imported (spawn re-imports
+    # numpy, scipy and h5py, about a second each).
+    context = multiprocessing.get_context("fork")
+    queue = list(enumerate(work))[::-1]
+    running: dict[Connection, tuple[int, multiprocessing.process.BaseProcess]] = {}
+    #: Each running output's identity when its worker started: a worker stopped after its
+    #: rename, before it reported, is known by a new file there.
+    before: dict[int, tuple[int, int] | None] = {}
+    try:
+        while queue or running:
+            while queue and len(running) < jobs:
+                i, (input_path, output) = queue.pop()
+                receive, send = context.Pipe(duplex=False)
+                proc = context.Process(
+                    target=_worker, args=(send, input_path, output, args), daemon=True
+                )
+                before[i] = _identity(output)
+                # Blocked across the fork (the child inherits the mask) until the worker has
+                # its own quiet handlers: this process's would print a second line.
+                mask = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
+                try:
+                    proc.start()
+                    running[receive] = (i, proc)
+                finally:
+                    signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+                send.close()
+            for conn in wait(list(running)):
+                # Held: an interrupt between the worker's report and the caller's record
+                # of it would lose a profile that is on disk.
+                with held_signals():
+                    i, proc = running.pop(conn)
+                    try:
+                        result = conn.recv()
+                    except EOFError:  # it died without a word (killed, out of memory)
+                        proc.join()
+                        input_path, output = work[i]
+                        result = BatchResult(
+                            input_path,
+                            output,
+                            error=f"{input_path}: worker ended ({proc.exitcode})",
+                        )
+                    conn.close()
+                    proc.join()
+                    finished(i, result)
+    finally:
+        _stop_workers([(work[i][1], proc) for i, proc in running.values()])
+        for conn, (i, _proc) in running.items():
+            input_path, output = work[i]
+            result = None
+            if conn.poll():  # a report, or the end of a worker that sent none
+                with contextlib.suppress(EOFError):
+                    result = conn.recv()
+            if result is None and _identity(output) not in (None, before[i]):
+                result = BatchResult(input_path, output, stopped_after_writing=True)
+            if result is not None:
+                finished(i, result)
+            conn.close()
+
+
+def _identity(path: Path) -> tuple[int, int] | None:
+    """(device, inode) of the file at ``path``, None when there is none."""
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    return st.st_dev, st.st_ino
+
+
+def _stop_workers(workers: list[tuple[Path, multiprocessing.process.BaseProcess]]) -> None:
+    """SIGTERM each, then SIGKILL what is still there after :data:`STOP_GRACE_S`; a killed
+    worker's temporary file (``.NAME.*.part`` beside its output) is removed here."""
+    for _output, proc in workers:
+        if proc.is_alive():
+            proc.terminate()
+    deadline = time.monotonic() + STOP_GRACE_S
+    for output, proc in workers:
+        proc.join(max(0.0, deadline - time.monotonic()))
+        if proc.exitcode is None:
+            proc.kill()
+            proc.join()
+            for tmp in output.parent.glob(f".{glob.escape(output.name)}.*.part"):
+                tmp.unlink(missing_ok=True)
