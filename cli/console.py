@@ -95,23 +95,17 @@ def report_exception(exc: BaseException) -> int:
     if isinstance(exc, WiggleError):
         err.print(f"error: {exc}", markup=False)
         return 1
+    from wiggle.files.output import os_error_line
+
     if isinstance(exc, OSError | RuntimeError) and _disk_full(exc):
+        detail = os_error_line(exc) if isinstance(exc, OSError) else _one_line(exc)
         err.print(
-            "error: the disk is full or a file-size limit was reached while writing "
-            f"({_one_line(exc)})",
+            f"error: the disk is full or a file-size limit was reached while writing ({detail})",
             markup=False,
         )
         return 1
     if isinstance(exc, OSError):
-        if _disk_full(exc):
-            err.print(
-                "error: the disk is full or a file-size limit was reached while writing "
-                f"({_one_line(exc)}); nothing was written under the output's name",
-                markup=False,
-            )
-            return 1
-        where = exc.filename or ""
-        err.print(f"error: {where}{': ' if where else ''}{_one_line(exc)}", markup=False)
+        err.print(f"error: {os_error_line(exc)}", markup=False)
         return 1
     if isinstance(exc, MemoryError):
         err.print(

@@ -24,3 +24,9 @@ MAX_FORCE_N = 1.0e3
 MAX_EXPORT_SAMPLES = 50_000_000
 #: Repetitions of each reference in a generated study.
 MAX_REPETITIONS = 1000
+#: The smallest parameter of each unit that means something (a micrometre, a micronewton,
+#: a microsecond; 1e-3 N/m, 1e-3 Hz): below, a value is a typo or a unit mistake, and
+#: the quantities derived from it (x_hd -> device scale and force gain) overflow.
+MIN_PARAMETER = {"m": 1e-6, "N": 1e-6, "s": 1e-6, "N/m": 1e-3, "Hz": 1e-3}
+#: Device scale, marker metres per device metre.
+SCALE_RANGE = (1e-6, 1e6)

@@ -43,6 +43,8 @@ from wiggle.limits import (
     MAX_RATE_HZ,
     MAX_STIFFNESS_N_PER_M,
     MAX_WINDOW_SAMPLES,
+    MIN_PARAMETER,
+    SCALE_RANGE,
 )
 
 #: Device-to-base rotation of the OpenHaptics frame (x right, y up, z toward the user) for an
@@ -195,6 +197,13 @@ def _build(data: dict[str, Any], origin: str, path: Path | None) -> Params:
                     f"{value:g} exceeds the physical limit {limit[0]:g} {limit[1]}",
                     f"key {section}.{key}",
                 )
+            if limit is not None and value < MIN_PARAMETER[limit[1]]:
+                raise InputError(
+                    path,
+                    f"{value:g} is below the smallest meaningful value "
+                    f"{MIN_PARAMETER[limit[1]]:g} {limit[1]}",
+                    f"key {section}.{key}",
+                )
     _ordered(path, "method.sigma_min_m", m.sigma_min_m, "method.sigma_max_m", m.sigma_max_m)
     _ordered(path, "method.k_min_n_per_m", m.k_min_n_per_m, "method.k_max_n_per_m", m.k_max_n_per_m)
     _ordered(path, "haptic.force_min_n", h.force_min_n, "haptic.force_max_n", h.force_max_n)
@@ -232,6 +241,17 @@ def _build(data: dict[str, Any], origin: str, path: Path | None) -> Params:
     ):
         raise InputError(
             path, f'must be a positive number or "auto", got {scale!r}', "key device.scale"
+        )
+    if not SCALE_RANGE[0] <= scale <= SCALE_RANGE[1]:
+        raise InputError(
+            path,
+            f"{scale:g} marker m per device m is outside {SCALE_RANGE[0]:g}..{SCALE_RANGE[1]:g}"
+            + (
+                " (auto: sqrt(2) sigma_max_m / haptic.max_deviation_m)"
+                if device_raw.get("scale", "auto") == "auto"
+                else ""
+            ),
+            "key device.scale",
         )
     return Params(
         m, h, DeviceParams(frame, float(scale)), origin, frame_explicit="frame" in device_raw

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from wiggle.errors import InputError
 from wiggle.export.checks import CheckReport, ExportRefused
 from wiggle.export.controller_config import controller_config
 from wiggle.export.encodings import (
@@ -30,7 +31,14 @@ from wiggle.export.encodings import (
     write_npz,
 )
 from wiggle.export.layouts import LAYOUTS, BagSamples, layout_messages, reference_motion
-from wiggle.export.pipeline import ExportOptions, Prepared, prepare, refusal_hint, start_ns
+from wiggle.export.pipeline import (
+    ExportOptions,
+    Prepared,
+    check_stamp,
+    prepare,
+    refusal_hint,
+    start_ns,
+)
 from wiggle.export.rosbag import (
     MessageFactory,
     bag_outputs,
@@ -119,6 +127,13 @@ def export_profile(
             profile.path, prepared.report, refusal_hint(options.clamp, prepared.report)
         )
     assert out is not None
+    first = start_ns(options.start_time)
+    if options.ros is not None and first is not None:
+        t = prepared.samples.t
+        try:
+            check_stamp(first + round(float(t[-1] - t[0]) * 1e9), options.ros)
+        except ValueError as exc:  # the start fits; the profile's length takes it past
+            raise InputError(profile.path, f"{exc} ({t[-1] - t[0]:.3f} s long)") from None
     meta = build_sidecar(prepared, profile, profile_path, file_sha256(profile_path), out)
     side = sidecar_path(out, options.format)
     write_encoded(prepared, out, meta, force)
@@ -200,10 +215,11 @@ def bag_samples(prepared: Prepared, k: np.ndarray, d: np.ndarray) -> BagSamples:
     if o.layout == "icube":
         # Its law damps ẋ_ref - ẋ: the reference's own motion, or the damping drags on it.
         twist, accel = reference_motion(s.t, s.position, s.orientation)
+    stamps = bag_stamps_ns(s.t, o.start_time)
     return BagSamples(
         twist=twist,
         accel=accel,
-        stamps_ns=bag_stamps_ns(s.t, o.start_time),
+        stamps_ns=stamps,
         position=s.position,
         orientation=s.orientation,
         stiffness=k,

@@ -266,7 +266,9 @@ class ExportOptions:
                 "letters, digits and '_', each starting with a letter, no '//' or '__', no "
                 "'/' at the end (ROS 1 wiki Names; ROS 2 design, Topic and Service name rules)"
             )
-        start_ns(self.start_time)  # validates
+        first = start_ns(self.start_time)  # validates
+        if first is not None and self.format in BAG_FORMATS:
+            check_stamp(first, ros)
         if self.stiffness_frame not in ("base", "ee"):
             raise ValueError(
                 f"--stiffness-frame: expected base or ee, got {self.stiffness_frame!r}"
@@ -331,6 +333,39 @@ def _ros_namespace(name: str) -> bool:
     import re
 
     return bool(re.fullmatch(r"(/[A-Za-z][A-Za-z0-9_]*)+", name)) and "__" not in name
+
+
+#: The last second a stamp can hold. ROS 2's ``builtin_interfaces/msg/Time`` has
+#: ``int32 sec``. ROS 1's ``time`` is ``uint32 secs`` (roscpp's ``TimeBase``), but rosbags
+#: (0.11) serialises ROS 1 time as that same message (int32): 2038 for both, or the bag
+#: writer fails mid-way.
+LAST_STAMP_S = {1: 2**31 - 1, 2: 2**31 - 1}
+
+
+def check_stamp(stamp_ns: int, ros: int) -> None:
+    """Refuse a bag time the ROS version's stamps cannot hold (a ``--start-time`` too late).
+
+    Raises
+    ------
+    ValueError
+        ``"--start-time: ..."`` naming the last time the stamps can hold.
+    """
+    import datetime as dt
+
+    def iso(seconds: int) -> str:
+        try:
+            return dt.datetime.fromtimestamp(seconds, dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+        except (OverflowError, ValueError, OSError):
+            return "past the year 9999"
+
+    last = LAST_STAMP_S[ros]
+    seconds = stamp_ns // 1_000_000_000
+    if seconds > last:
+        kind = "int32 seconds, as rosbags writes ROS 1 time" if ros == 1 else "int32 sec"
+        raise ValueError(
+            f"--start-time: ROS {ros} stamps end at {iso(last)} ({kind}); this bag would "
+            f"reach {iso(seconds)}"
+        )
 
 
 def start_ns(start_time: str, now_ns: int | None = None) -> int | None:

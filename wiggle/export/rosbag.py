@@ -27,6 +27,7 @@ import contextlib
 import json
 import os
 import shutil
+import sqlite3
 import tempfile
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -211,7 +212,16 @@ def write_bag(
     """
     if factory.ros == 2:
         with atomic_directory(path, force) as tmp:
-            _write(tmp, factory, topics, messages)
+            try:
+                _write(tmp, factory, topics, messages)
+            except sqlite3.Error as exc:
+                # SQLite says only "disk I/O error" where the system said ENOSPC or EFBIG.
+                raise OSError(
+                    None,
+                    f"writing the bag failed (SQLite: {exc}; is the disk full, or a file-size "
+                    "limit reached?)",
+                    str(path),
+                ) from None
             (tmp / SIDECAR_NAME).write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
             if controller_yaml is not None:
                 config = controller_config_path(tmp, 2).with_name(f"{path.name}.controller.yaml")
@@ -224,7 +234,11 @@ def write_bag(
         tmp_side = stack.enter_context(atomic_output(side, force))
         tmp_config = stack.enter_context(atomic_output(config, force)) if controller_yaml else None
         tmp_bag.unlink()  # the ROS 1 writer creates its file itself
-        _write(tmp_bag, factory, topics, messages)
+        try:
+            _write(tmp_bag, factory, topics, messages)
+        except OSError as exc:
+            exc.filename = str(path)  # the bag's name, not its temporary's (or none)
+            raise
         tmp_side.write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
         if tmp_config is not None and controller_yaml is not None:
             tmp_config.write_text(controller_yaml, encoding="utf-8")

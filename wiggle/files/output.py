@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import tempfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -145,6 +146,48 @@ def temporary_beside(path: Path, created: list[Path] | None = None) -> Path:
             created.append(Path(tmp))
         _LIVE_TEMPORARIES.add(Path(tmp))
     return Path(tmp)
+
+
+#: ``.NAME.XXXXXXXX.part``: a temporary :func:`temporary_beside` made for NAME.
+_TEMPORARY_NAME = re.compile(r"^\.(?P<name>.+)\.[A-Za-z0-9_]{8}\.part$")
+#: An HDF5 error's own words for the file and the system's message (h5py raises OSError
+#: with HDF5's whole line: "Unable to synchronously create file (unable to open file:
+#: name = 'x.h5', errno = 13, error message = 'Permission denied', ...)").
+_HDF5_NAME = re.compile(r"name = '(?P<name>[^']*)'")
+_HDF5_MESSAGE = re.compile(r"error message = '(?P<message>[^']*)'")
+
+
+def output_name(path: str | Path) -> Path:
+    """The output a temporary stands for (``.x.h5.ab12cd34.part`` -> ``x.h5`` in the same
+    directory); any other path as it is. Errors name what the user gave, never a temporary."""
+    path = Path(path)
+    match = _TEMPORARY_NAME.match(path.name)
+    return path.with_name(match.group("name")) if match else path
+
+
+def error_reason(exc: BaseException) -> str:
+    """What went wrong, in one line without the file's name: the system's message, HDF5's
+    long wording reduced to its action and that message ("cannot create file: Permission
+    denied"; the time, descriptor and buffer address it adds are left out)."""
+    text = " ".join(str(getattr(exc, "strerror", None) or exc).split())
+    message = _HDF5_MESSAGE.search(text)
+    if message is None:
+        return text
+    action = text.split(" (", 1)[0].replace("Unable to synchronously ", "cannot ")
+    return f"{action.replace('Unable to ', 'cannot ')}: {message.group('message')}"
+
+
+def os_error_line(exc: OSError) -> str:
+    """One line for an OSError: ``FILE: what`` (:func:`error_reason`), FILE the output's
+    name, not its temporary."""
+    filename = exc.filename
+    if filename is None:
+        hdf5_name = _HDF5_NAME.search(str(exc))
+        filename = hdf5_name.group("name") if hdf5_name is not None else None
+    reason = error_reason(exc)
+    if filename is None:
+        return reason
+    return f"{output_name(os.fsdecode(filename))}: {reason}"
 
 
 #: Temporaries this process made and has not renamed or removed yet.

@@ -66,7 +66,7 @@ from wiggle.files.h5format import (
     signals_held,
     write_root_attrs,
 )
-from wiggle.files.output import temporary_beside
+from wiggle.files.output import error_reason, temporary_beside
 from wiggle.files.rawlog import RawLog, RawLogWriter, is_raw_log, raw_log_path
 from wiggle.limits import MAX_POSITION_M
 from wiggle.params import Params
@@ -699,11 +699,11 @@ class SessionWriter:
         self._closed = True
         with contextlib.suppress(Exception):
             self._f.close()  # HDF5's state after a failed write is not to be trusted
-        reason = " ".join(str(getattr(exc, "strerror", None) or exc).split())
+        reason = error_reason(exc)
         code = getattr(exc, "errno", None)
         if code is None:
             code = next(
-                (c for c in (_errno.ENOSPC, _errno.EFBIG) if f"errno = {c}," in reason), None
+                (c for c in (_errno.ENOSPC, _errno.EFBIG) if f"errno = {c}," in str(exc)), None
             )
         if self._raw is None:
             raise SessionWriteError(f"{self.path}: writing the session failed ({reason})", code)

@@ -39,6 +39,7 @@ from wiggle.errors import InputError
 from wiggle.files.output import check_output, temporary_beside
 from wiggle.viewer import ViewerUnavailable, require_rerun, scene
 from wiggle.viewer.process import RerunProcess, flush, serve_web, spawn_native
+from wiggle.viewer.rrd_file import RrdFile
 
 #: 3D entities are sent at most this often per second of loop time, Hz.
 RATE_3D_HZ = 30.0
@@ -175,21 +176,31 @@ class LiveViewer:
                 return
 
     def close(self, keep_serving: Callable[[], None] | None = None) -> None:
-        """Send what is left, let the viewer finish (rename the ``.rrd`` into place)."""
+        """Send what is left, let the viewer finish (rename the ``.rrd`` into place).
+
+        Raises
+        ------
+        OSError
+            when the ``.rrd`` could not be written (named by its final path; not kept).
+        """
         self._stop.set()
         self._thread.join()
         if keep_serving is not None:
             keep_serving()
+        reply: tuple[str, Any] = ("gone", None)
         try:
             self._conn.send(None)
-            self._conn.recv()  # the viewer's "done": its sink is flushed and closed
+            reply = self._conn.recv()  # "done": its sink is flushed and closed
         except (BrokenPipeError, EOFError, OSError):
             pass
         self._proc.join(timeout=60)
-        if self._tmp is not None and self._final is not None and self._proc.exitcode == 0:
+        if self._tmp is not None and self._final is not None and reply[0] == "done":
             os.replace(self._tmp, self._final)
             self._tmp = None
         self._discard()
+        if reply[0] == "failed" and self._final is not None:
+            errno_, strerror = reply[1]
+            raise OSError(errno_, strerror, str(self._final))
 
     def abort(self) -> None:
         """Stop without keeping a half-written recording."""
@@ -241,7 +252,14 @@ def _serve(conn: Any, config: ViewerConfig) -> None:
             if batch is None:
                 break
             writer.draw(batch)
-        flush(writer.rec)
+        if writer.file is not None:
+            try:
+                writer.file.close()
+            except OSError as exc:  # a full disk, a file-size limit: told, then not kept
+                conn.send(("failed", (exc.errno, exc.strerror or str(exc))))
+                return
+        else:
+            flush(writer.rec)
         writer.rec.disconnect()
         ok = True
         conn.send(("done", None))
@@ -260,6 +278,7 @@ class _SceneWriter:
         self.rr = rr
         self.config = config
         self.server: RerunProcess | None = None
+        self.file: RrdFile | None = None
         self.url = ""
         self.rec = rr.RecordingStream("wiggle", make_default=False)
         bp = scene.blueprint(rr, config.view)
@@ -269,7 +288,7 @@ class _SceneWriter:
             self.server, self.url = serve_web(self.rec, bp)
         else:
             assert config.tmp is not None
-            self.rec.save(config.tmp, default_blueprint=bp)
+            self.file = RrdFile(self.rec, config.tmp, bp)
         try:
             scene.log_static(rr, self.rec, config.trajectory, config.view)
             self._next_3d_t = -np.inf

@@ -19,6 +19,7 @@ from typing import Any
 from wiggle.errors import InputError
 from wiggle.files.output import check_output, temporary_beside
 from wiggle.viewer.process import RerunProcess, flush, serve_web, spawn_native
+from wiggle.viewer.rrd_file import RrdFile
 
 #: The sinks that are not files.
 VIEWERS = ("spawn", "web")
@@ -62,17 +63,19 @@ def recording(
         viewer = spawn_native(rec, blueprint)
     else:
         tmp = temporary_beside(final)
-        rec.save(tmp, default_blueprint=blueprint)
+        rrd = RrdFile(rec, tmp, blueprint)
     ok = False
     try:
         yield rec
-        flush(rec)
         if tmp is not None and final is not None:
+            rrd.close()
             rec.disconnect()
             os.replace(tmp, final)
             tmp = None
-        elif web and keep_serving is not None:
-            keep_serving()
+        else:
+            flush(rec)
+            if web and keep_serving is not None:
+                keep_serving()
         ok = True
     finally:
         if tmp is not None:
