@@ -96,7 +96,9 @@ def score(
     if fields is not None and len(set(fields)) != len(fields):
         raise typer.BadParameter(f"a field is named twice: {by!r}", param_hint="--by")
     if output is not None:
-        check_output(output, force, inputs=files)  # before the work, not after it
+        # Before the work, not after it; a --references FILE is an input too (a preset is not).
+        given = [Path(references)] if references and Path(references).is_file() else []
+        check_output(output, force, inputs=[*files, *given])
     report = score_files(files, references, orientation, fields)  # type: ignore[arg-type]
     for w in report.warnings:
         warn(w)

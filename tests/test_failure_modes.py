@@ -110,6 +110,23 @@ def test_an_output_that_is_an_input_is_refused_even_with_force(files, tmp_path, 
     res = run("record", "-o", other(csv, ".csv"), "--source", f"csv:{csv}", "--fast", "--force")
     assert res.returncode in (1, 2) and "Traceback" not in res.stderr
     assert csv.read_bytes() == FIG3_CSV.read_bytes()
+    # An option's file is an input too: score's --references (a TOML of any name).
+    refs = tmp_path / "refs.json"
+    refs.write_text(
+        (
+            Path(__file__).resolve().parent.parent / "profiles" / "references" / "icar2021.toml"
+        ).read_text()
+    )
+    text = refs.read_text()
+    study = tmp_path / "study.h5"  # a recorded study: its trials score, so score writes
+    assert (
+        run("record", "-o", study, "--references", refs, "--fast", "--duration", "30").returncode
+        == 0
+    )
+    assert run("score", study, "--references", refs, "--format", "json").returncode == 0
+    res = run("score", study, "--references", refs, "-o", other(refs, ".json"), "--force")
+    assert res.returncode in (1, 2) and "Traceback" not in res.stderr, res.stderr
+    assert refs.read_text() == text
 
 
 def test_record_force_does_not_delete_a_recording_in_progress(tmp_path):
