@@ -168,6 +168,32 @@ def test_old_profiles_are_composed_from_their_unchanged_sessions(demos, tmp_path
         compose_files([d / "x.profile.h5", d / "z.profile.h5"], d / "old2.h5", force=True)
 
 
+def test_an_old_profile_computed_with_a_trajectory_composes_as_its_new_twin(demos, tmp_path):
+    """Only its covariance comes from the session (K is the session's either way): the
+    positions are the profile's, placed by its trajectory, and the warning says so."""
+    from wiggle.files.csv_import import load_trajectory
+
+    d = tmp_path
+    line = d / "line.csv"  # the end-effector moves 5 mm along y over the session
+    line.write_text("t,x,y,z\n0,0.5,0,0.4\n15,0.5,0.005,0.4\n")
+    shutil.copy(demos["x"], d / "x.h5")
+    compute_profile(d / "x.h5", d / "x.line.h5", trajectory=load_trajectory(line))
+    shutil.copy(d / "x.line.h5", d / "x.old.h5")
+    with h5py.File(d / "x.old.h5", "r+") as f:  # as a version-2 profile was
+        del f["covariance"]
+        f.attrs["format_version"] = np.int64(2)
+    z_line = d / "z.line.h5"
+    compute_profile(demos["z"], z_line, trajectory=load_trajectory(line))
+    new = compose_files([d / "x.line.h5", z_line], d / "new.h5")
+    old = compose_files([d / "x.old.h5", z_line], d / "old.h5")
+    a, b = read_profile(d / "new.h5"), read_profile(d / "old.h5")
+    for name in ("t", "position", "stiffness", "covariance"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    assert np.ptp(a.position[:, 1]) > 0.004  # placed along the trajectory, not the session's
+    assert not any("source session" in w for w in new.warnings)
+    assert any("taken from its source session" in w and "x.h5" in w for w in old.warnings)
+
+
 def test_compose_cli_writes_history_and_a_scorable_trial(demos, tmp_path):
     refs = tmp_path / "refs.toml"
     refs.write_text(

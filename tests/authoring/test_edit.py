@@ -5,6 +5,7 @@ covariance mapping back to K by eq. 5."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -147,6 +148,47 @@ def test_splice_takes_the_other_inside_and_blends_one_window_at_the_borders(prof
     jump = np.abs(a.stiffness - b.stiffness)[(t >= 4.0) & (t <= 8.0)].max()
     assert step < 0.1 * jump, (step, jump)
     assert source["path"] == str(profiles / "b.h5") and len(source["sha256"]) == 64
+
+
+def test_open_or_earlier_splice_ends_clip_to_both_profiles(profiles, tmp_path):
+    a, b = read_profile(profiles / "a.h5"), read_profile(profiles / "b.h5")
+    t, ramp = a.t, L / RATE
+    # Open, or before the edited profile's start: the same, no ramp at the start.
+    open_, _ = edit_profile(a, [Splice(profiles / "b.h5", -np.inf, 4.0)])
+    early, _ = edit_profile(a, [Splice(profiles / "b.h5", -1.0, 4.0)])
+    np.testing.assert_array_equal(open_.stiffness, early.stiffness)
+    head = t <= 4.0 - ramp
+    np.testing.assert_allclose(open_.stiffness[head], b.stiffness[head], rtol=0, atol=1e-6)
+    np.testing.assert_array_equal(open_.stiffness[t > 4.0], a.stiffness[t > 4.0])
+    late, _ = edit_profile(a, [Splice(profiles / "b.h5", 8.0, 99.0)])
+    tail = t >= 8.0 + ramp
+    np.testing.assert_allclose(late.stiffness[tail], b.stiffness[tail], rtol=0, atol=1e-6)
+    # An other that starts later: an open start clips to it (and blends in from there) ...
+    edit_file(profiles / "b.h5", tmp_path / "b-late.h5", [Trim(3.0, np.inf)])
+    got, _ = edit_profile(a, [Splice(tmp_path / "b-late.h5", -np.inf, 8.0)])
+    b_t0 = read_profile(tmp_path / "b-late.h5").t[0]
+    np.testing.assert_array_equal(got.stiffness[t < b_t0], a.stiffness[t < b_t0])
+    inside = (t >= b_t0 + ramp) & (t <= 8.0 - ramp)
+    np.testing.assert_allclose(got.stiffness[inside], b.stiffness[inside], rtol=0, atol=1e-6)
+    # ... but a start given inside the edited profile that the other misses is refused.
+    with pytest.raises(InputError, match="not the whole --splice span 1:8"):
+        edit_profile(a, [Splice(tmp_path / "b-late.h5", 1.0, 8.0)])
+
+
+def test_a_one_row_profile_is_refused_by_every_edit(profiles):
+    a = read_profile(profiles / "a.h5")
+    one = dataclasses.replace(
+        a,
+        **{
+            f.name: getattr(a, f.name)[:1]
+            for f in dataclasses.fields(a)
+            if isinstance(getattr(a, f.name), np.ndarray) and len(getattr(a, f.name)) == N
+        },
+    )
+    assert len(one.t) == 1
+    for op in (Smooth(0.5), TimeScale(2.0), Trim(0.0, 1.0), Splice(profiles / "b.h5", 0, 1)):
+        with pytest.raises(InputError, match="1 samples; at least 2"):
+            edit_profile(one, [op])
 
 
 OPS = st.lists(

@@ -205,22 +205,10 @@ def splice(profile: Profile, op: Splice) -> tuple[Profile, dict[str, Any]]:
     demo = load_demonstration(op.other)
     other = demo.profile
     t = profile.t
-    lo, hi = max(op.t0, float(t[0])), min(op.t1, float(t[-1]))
-    if not lo < hi:
-        raise InputError(
-            op.other,
-            f"--splice span {op.t0:g}:{op.t1:g} s lies outside the edited profile's "
-            f"{t[0]:.3f} - {t[-1]:.3f} s",
-        )
-    if op.t0 < other.t[0] or min(op.t1, float(t[-1])) > other.t[-1]:
-        raise InputError(
-            op.other,
-            f"covers {other.t[0]:.3f} - {other.t[-1]:.3f} s, not the whole --splice span "
-            f"{lo:g}:{hi:g} s",
-        )
+    t0, t1 = splice_span(op, (float(t[0]), float(t[-1])), (float(other.t[0]), float(other.t[-1])))
     params = _params(profile)
     ramp = profile.info.window_samples / profile.info.rate_hz if profile.info.rate_hz else 0.0
-    w = span_weight(t, op.t0, op.t1, ramp)
+    w = span_weight(t, t0, t1, ramp)
     rows = np.flatnonzero(w > 0)
     tr = t[rows]
     frac = np.interp(tr, other.t, np.arange(len(other), dtype=np.float64))
@@ -256,8 +244,54 @@ def splice(profile: Profile, op: Splice) -> tuple[Profile, dict[str, Any]]:
     return _with_columns(profile, slice(None), **changes), source
 
 
+def splice_span(
+    op: Splice, edited: tuple[float, float], other: tuple[float, float]
+) -> tuple[float, float]:
+    """The span a splice blends over, s: ``op``'s, clipped to both profiles.
+
+    An end left open or given beyond the edited profile's span clips to where both profiles
+    reach (no ramp at the edited profile's own start or end: infinite there); an end given
+    inside the edited profile must lie within ``other``, which is then refused as not
+    covering it.
+
+    Raises
+    ------
+    InputError
+        naming ``op.other``: the span misses the edited profile, or ``other`` does not cover
+        an end given.
+    """
+    (p0, p1), (o0, o1) = edited, other
+    open_start, open_end = op.t0 <= p0, op.t1 >= p1
+    if (not open_start and op.t0 < o0) or (not open_end and op.t1 > o1):
+        raise InputError(
+            op.other,
+            f"covers {o0:.3f} - {o1:.3f} s, not the whole --splice span "
+            f"{max(op.t0, p0):g}:{min(op.t1, p1):g} s",
+        )
+    lo = max(p0, o0) if open_start else op.t0
+    hi = min(p1, o1) if open_end else op.t1
+    if not lo < hi:
+        raise InputError(
+            op.other,
+            f"--splice span {op.t0:g}:{op.t1:g} s does not meet both the edited profile's "
+            f"{p0:.3f} - {p1:.3f} s and this one's {o0:.3f} - {o1:.3f} s",
+        )
+    return (-math.inf if lo == p0 else lo), (math.inf if hi == p1 else hi)
+
+
 def edit_profile(profile: Profile, operations: Sequence[Operation]) -> tuple[Profile, list]:
-    """Apply ``operations`` in order. Returns the profile and the splices' source entries."""
+    """Apply ``operations`` in order. Returns the profile and the splices' source entries.
+
+    Raises
+    ------
+    InputError
+        for a profile of one row (nothing to smooth, scale or splice, and no command can
+        use what it would give), or an operation that does not fit the profile.
+    """
+    if len(profile.t) < 2:
+        raise InputError(
+            profile.path, f"dataset /t: {len(profile.t)} samples; at least 2 are needed to edit"
+        )
     if profile.covariance is None:
         # Rows an edit leaves alone keep no covariance to carry: the derived one for all.
         profile = _with_columns(
