@@ -27,7 +27,7 @@ import numpy as np
 
 from wiggle.errors import InputError
 from wiggle.files.session import Events, Samples, Session, SessionInfo, events_from_buttons
-from wiggle.limits import MAX_POSITION_M
+from wiggle.limits import MAX_POSITION_M, MAX_TIME_S
 from wiggle.method.haptics import marker_from_device
 from wiggle.method.rotations import continuous_quaternions, slerp
 from wiggle.params import Params
@@ -150,6 +150,12 @@ def read_table(
         )
     columns = {name: values[:, k] for k, name in enumerate(header)}
     t = columns["t"]
+    late = np.abs(t) > MAX_TIME_S
+    if late.any():  # here, with the line, not after the work (as every reader does)
+        r = int(np.argmax(late))
+        raise InputError(
+            path, f"time t = {t[r]:g} s is beyond the limit {MAX_TIME_S:g} s", f"line {line_no[r]}"
+        )
     steps = np.diff(t) <= 0
     if steps.any():
         r = int(np.argmax(steps)) + 1
