@@ -243,3 +243,14 @@ def fig3_sigma() -> float:
 
 
 assert math.isclose(fig3_sigma(), 0.172611, abs_tol=1e-6)
+
+
+#: Tests that take minutes alone: started first, so that with ``pytest -n auto`` one worker
+#: runs them while the others share the rest, instead of the suite waiting for them at its end.
+LONGEST_FIRST = ("tests/test_readme.py::test_the_examples_run_in_order_in_one_directory",)
+
+
+def pytest_collection_modifyitems(config, items):
+    first = [item for item in items if item.nodeid in LONGEST_FIRST]
+    if first:
+        items[:] = first + [item for item in items if item.nodeid not in LONGEST_FIRST]
