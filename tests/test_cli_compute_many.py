@@ -141,3 +141,48 @@ def test_an_interrupted_batch_stops_at_once(tmp_path, sig, to_group, status):
         n.strip(" ,()") for n in said.split("(")[1].split(";")[0].split(",")
     ), stderr
     assert 1 <= len(written) < len(inputs)
+
+
+def test_a_worker_that_dies_is_one_error_and_leaves_no_temporary(tmp_path, monkeypatch):
+    import wiggle.batch as batch
+
+    inputs = _inputs(tmp_path)
+    inputs = [inputs[0], inputs[2]]
+    real = batch._one
+
+    def dies_on_b(input_path, output, *args):
+        if input_path.name == "b.csv":
+            temporary = output.with_name(f".{output.name}.abcd1234.part")
+            temporary.write_bytes(b"half")  # as a worker killed mid-write leaves it
+            os.kill(os.getpid(), signal.SIGKILL)
+        return real(input_path, output, *args)
+
+    monkeypatch.setattr(batch, "_one", dies_on_b)  # the forked workers inherit it
+    out = tmp_path / "out"
+    out.mkdir()
+    results = batch.compute_many(inputs, out, jobs=2)
+    assert results[0].written and results[0].error is None
+    assert "killed by SIGKILL" in results[1].error and not results[1].written
+    assert sorted(p.name for p in out.iterdir()) == ["a.profile.h5"]
+
+
+def test_an_interrupt_after_the_rename_still_reports_the_profile(tmp_path, monkeypatch):
+    import wiggle.batch as batch
+    import wiggle.files.output as output_module
+
+    inputs = _inputs(tmp_path)
+    real_replace = os.replace
+
+    def replace_then_interrupt(src, dst):
+        real_replace(src, dst)
+        if str(dst).endswith(".profile.h5"):
+            raise KeyboardInterrupt  # as a signal right after the rename would
+
+    monkeypatch.setattr(output_module.os, "replace", replace_then_interrupt)
+    out = tmp_path / "out"
+    out.mkdir()
+    seen = []
+    with pytest.raises(KeyboardInterrupt):
+        batch.compute_many([inputs[0], inputs[2]], out, jobs=1, on_done=seen.append)
+    assert [r.output.name for r in seen if r.written] == ["a.profile.h5"]
+    assert sorted(p.name for p in out.iterdir()) == ["a.profile.h5"]

@@ -133,6 +133,9 @@ def test_errors_name_the_output_not_its_temporary():
         "flags = 13, o_flags = 242)"
     )
     assert os_error_line(hdf5) == "imm/s.h5: cannot create file: Operation not permitted"
+    quoted = OSError("Unable to open file (unable to open file: name = 'd/O'Brien.h5', "
+                     "errno = 13, error message = 'Permission denied', flags = 0)")  # fmt: skip
+    assert os_error_line(quoted) == "d/O'Brien.h5: cannot open file: Permission denied"
 
 
 @pytest.mark.skipif(shutil.which("chattr") is None or os.geteuid() != 0, reason="needs chattr")

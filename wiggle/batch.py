@@ -128,7 +128,13 @@ def compute_many(
     results: dict[int, BatchResult] = {}
     if jobs == 1:
         for i, (p, o) in enumerate(zip(paths, outputs, strict=True)):
-            results[i] = _one(p, o, params, trajectory, units, force)
+            before = _identity(o)
+            try:
+                results[i] = _one(p, o, params, trajectory, units, force)
+            except BaseException:  # an interrupt: after the rename, the profile is there
+                if on_done and _identity(o) not in (None, before):
+                    on_done(BatchResult(p, o, stopped_after_writing=True))
+                raise
             if on_done:
                 on_done(results[i])
     else:
@@ -152,14 +158,27 @@ def _quiet_stop(signum: int, _frame: FrameType | None) -> None:
         raise SystemExit(128 + signum)
 
 
-def _worker(conn: Connection, input_path: Path, output: Path, args: tuple) -> None:
+def _worker(conn: Connection, input_path: Path, output: Path, args: tuple, parent: int) -> None:
     signal.signal(signal.SIGINT, _quiet_stop)
     signal.signal(signal.SIGTERM, _quiet_stop)
+    _stop_with_parent(parent)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)
     try:
         conn.send(_one(input_path, output, *args))
     finally:
         conn.close()
+
+
+def _stop_with_parent(parent: int) -> None:
+    """SIGTERM this worker when the parent dies (Linux ``PR_SET_PDEATHSIG``): a killed
+    ``wiggle compute`` must not leave workers writing profiles after it."""
+    with contextlib.suppress(OSError, AttributeError):
+        import ctypes
+
+        pr_set_pdeathsig = 1
+        ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
+    if os.getppid() != parent:  # it died before the request was made
+        raise SystemExit(128 + signal.SIGTERM)
 
 
 def _in_processes(
@@ -185,7 +204,9 @@ def _in_processes(
                 i, (input_path, output) = queue.pop()
                 receive, send = context.Pipe(duplex=False)
                 proc = context.Process(
-                    target=_worker, args=(send, input_path, output, args), daemon=True
+                    target=_worker,
+                    args=(send, input_path, output, args, os.getpid()),
+                    daemon=True,
                 )
                 before[i] = _identity(output)
                 # Blocked across the fork (the child inherits the mask) until the worker has
@@ -207,10 +228,18 @@ def _in_processes(
                     except EOFError:  # it died without a word (killed, out of memory)
                         proc.join()
                         input_path, output = work[i]
+                        _remove_temporaries_of(output)
+                        code = proc.exitcode or 0
+                        how = (
+                            f"killed by {signal.Signals(-code).name}"
+                            if code < 0 and -code in signal.valid_signals()
+                            else f"exit status {code}"
+                        )
                         result = BatchResult(
                             input_path,
                             output,
-                            error=f"{input_path}: worker ended ({proc.exitcode})",
+                            error=f"{input_path}: its worker process ended ({how}); nothing "
+                            "was written for it",
                         )
                     conn.close()
                     proc.join()
@@ -251,5 +280,10 @@ def _stop_workers(workers: list[tuple[Path, multiprocessing.process.BaseProcess]
         if proc.exitcode is None:
             proc.kill()
             proc.join()
-            for tmp in output.parent.glob(f".{glob.escape(output.name)}.*.part"):
-                tmp.unlink(missing_ok=True)
+            _remove_temporaries_of(output)
+
+
+def _remove_temporaries_of(output: Path) -> None:
+    """A killed worker's temporary file (``.NAME.*.part`` beside its output)."""
+    for tmp in output.parent.glob(f".{glob.escape(output.name)}.*.part"):
+        tmp.unlink(missing_ok=True)

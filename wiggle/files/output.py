@@ -153,7 +153,7 @@ _TEMPORARY_NAME = re.compile(r"^\.(?P<name>.+)\.[A-Za-z0-9_]{8}\.part$")
 #: An HDF5 error's own words for the file and the system's message (h5py raises OSError
 #: with HDF5's whole line: "Unable to synchronously create file (unable to open file:
 #: name = 'x.h5', errno = 13, error message = 'Permission denied', ...)").
-_HDF5_NAME = re.compile(r"name = '(?P<name>[^']*)'")
+_HDF5_NAME = re.compile(r"name = '(?P<name>.*?)', ")
 _HDF5_MESSAGE = re.compile(r"error message = '(?P<message>[^']*)'")
 
 
@@ -272,7 +272,9 @@ def atomic_output(path: str | Path, force: bool = False) -> Iterator[Path]:
         with held_signals():
             os.replace(tmp_path, path)
             _LIVE_TEMPORARIES.discard(tmp_path)
-    except BaseException:
+    except BaseException as exc:
+        if isinstance(exc, OSError) and exc.filename is None:
+            exc.filename = str(path)  # a failed write names the output, not nothing
         with held_signals():  # a second interrupt must not leave the temporary behind
             for tmp in created:
                 tmp.unlink(missing_ok=True)

@@ -198,9 +198,13 @@ class LiveViewer:
             os.replace(self._tmp, self._final)
             self._tmp = None
         self._discard()
-        if reply[0] == "failed" and self._final is not None:
+        if self._final is not None and reply[0] == "failed":
             errno_, strerror = reply[1]
             raise OSError(errno_, strerror, str(self._final))
+        if self._final is not None and reply[0] != "done":
+            raise ViewerUnavailable(
+                f"{self._final}: not written (the viewer process ended before it was complete)"
+            )
 
     def abort(self) -> None:
         """Stop without keeping a half-written recording."""
