@@ -743,7 +743,9 @@ def command_property(kind: str, good: dict[str, Path], ops, names: list[str]) ->
 
 
 COMMAND_SETTINGS = settings(
-    max_examples=12,
+    # Each example is a whole `wiggle` process (about 1.5 s); the library tests above run
+    # 60 examples of the same damage in-process.
+    max_examples=6,
     deadline=None,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
 )

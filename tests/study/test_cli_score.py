@@ -23,6 +23,10 @@ from wiggle.params import Params
 from wiggle_cli import console
 from wiggle_cli.score import score
 
+#: One worker records the study's sessions once for both study files (pytest -n auto
+#: --dist loadgroup): about 20 s, not twice.
+pytestmark = pytest.mark.xdist_group("study")
+
 app = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
 app.command()(score)
 

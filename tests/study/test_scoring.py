@@ -38,6 +38,10 @@ from wiggle.study.scoring import (
     stored_references,
 )
 
+#: One worker records the study's sessions once for both study files (pytest -n auto
+#: --dist loadgroup): about 20 s, not twice.
+pytestmark = pytest.mark.xdist_group("study")
+
 STUDY = load_params("study-icar2021")
 RATE = 100.0
 
