@@ -15,6 +15,10 @@ import numpy as np
 import pytest
 from conftest import assert_one_line_error
 
+#: Its tests share one recorded study (a module fixture): one worker runs them all (pytest
+#: -n auto --dist loadgroup), so the study is recorded once, not once per worker.
+pytestmark = pytest.mark.xdist_group("inspect-study")
+
 
 def fact(output: str, label: str, value: str) -> bool:
     """Whether the table row ``label | value`` appears (any box-drawing between them)."""
