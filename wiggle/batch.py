@@ -28,7 +28,7 @@ from types import FrameType
 from wiggle.compute import ComputeSummary, compute_profile
 from wiggle.errors import WiggleError
 from wiggle.files.csv_import import Trajectory
-from wiggle.files.output import held_signals
+from wiggle.files.output import defer_signal, held_signals
 from wiggle.params import Params
 
 PROFILE_SUFFIX = ".profile.h5"
@@ -152,8 +152,6 @@ def compute_many(
 def _quiet_stop(signum: int, _frame: FrameType | None) -> None:
     """A worker's SIGINT/SIGTERM handler: leave by ``SystemExit`` (so ``finally`` clauses
     remove the temporary file) without a word; the parent says what happened, once."""
-    from wiggle.files.output import defer_signal
-
     if not defer_signal(signum):
         raise SystemExit(128 + signum)
 
@@ -226,7 +224,10 @@ def _in_processes(
                     try:
                         result = conn.recv()
                     except EOFError:  # it died without a word (killed, out of memory)
-                        proc.join()
+                        result = None
+                    conn.close()
+                    proc.join()
+                    if result is None:
                         input_path, output = work[i]
                         _remove_temporaries_of(output)
                         code = proc.exitcode or 0
@@ -241,8 +242,6 @@ def _in_processes(
                             error=f"{input_path}: its worker process ended ({how}); nothing "
                             "was written for it",
                         )
-                    conn.close()
-                    proc.join()
                     finished(i, result)
     finally:
         _stop_workers([(work[i][1], proc) for i, proc in running.values()])

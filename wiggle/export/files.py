@@ -215,11 +215,10 @@ def bag_samples(prepared: Prepared, k: np.ndarray, d: np.ndarray) -> BagSamples:
     if o.layout == "icube":
         # Its law damps ẋ_ref - ẋ: the reference's own motion, or the damping drags on it.
         twist, accel = reference_motion(s.t, s.position, s.orientation)
-    stamps = bag_stamps_ns(s.t, o.start_time)
     return BagSamples(
         twist=twist,
         accel=accel,
-        stamps_ns=stamps,
+        stamps_ns=bag_stamps_ns(s.t, o.start_time),
         position=s.position,
         orientation=s.orientation,
         stiffness=k,
