@@ -110,12 +110,15 @@ def print_simulation(result: SimulationResult) -> None:
     for case in result.cases:
         title = "friction on (upper bound)" if case.friction else "friction off"
         table = Table(title=f"{title}: realised / commanded along K's principal axes")
-        for column in ("t s", "K N/m", "frozen", "playing", "ζ", "settle s", "mass kg"):
+        columns = ["t s", "K N/m", "frozen", "playing", "ζ fit", "settle s", "mass kg"]
+        if not case.friction:
+            columns += ["mode ζ", "mode Hz"]
+        for column in columns:
             table.add_column(column, justify="right")
         for p in case.probes:
             k = np.linalg.eigvalsh(p.commanded)
             for a in range(3):
-                table.add_row(
+                row = [
                     f"{p.time_s:.2f}" if a == 0 else "",
                     f"{k[a]:.0f}",
                     f"{p.frozen_ratio[a]:.3f}",
@@ -123,7 +126,10 @@ def print_simulation(result: SimulationResult) -> None:
                     f"{p.damping_ratio[a]:.2f}",
                     f"{p.settling_s[a]:.2f}",
                     f"{p.apparent_mass_kg[a]:.1f}",
-                )
+                ]
+                if not case.friction:
+                    row += [f"{p.mode_damping_ratio[a]:.2f}", f"{p.mode_frequency_hz[a]:.2f}"]
+                table.add_row(*row)
         out.print(table)
         out.print(
             f"tracking error max {case.tracking_max_m * 1000:.2f} mm, rms "

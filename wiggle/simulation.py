@@ -11,7 +11,9 @@ realises:
 * **K frozen** (steady state): at each probe time the command is held, and pushes of
   ``probe_force_n`` along x, y, z and along K's principal axes, each held long enough to
   settle, give the realised 3x3 stiffness, the ratio realised/commanded along each principal
-  axis, the damping ratio and the 2 % settling time per axis.
+  axis, the damping ratio and the 2 % settling time per axis; without friction also the
+  closed loop's modes there (:mod:`wiggle.robot.modes`): the damping ratio of the
+  least-damped mode a push along each principal axis excites.
 * **while the profile plays**: the same pushes at the probe times during the run, each
   response measured against the same run without pushes (so the motion and the tracking
   error cancel).
@@ -43,11 +45,12 @@ from wiggle.files.output import check_output
 from wiggle.files.profile import FORMAT as PROFILE_FORMAT
 from wiggle.files.profile import read_profile
 from wiggle.files.simulation_result import write_simulation_result
-from wiggle.robot.controller import Gains
+from wiggle.robot.controller import Gains, stacked
 from wiggle.robot.ik import FLANGE_DOWN, JointPath, follow_trajectory
 from wiggle.robot.model import Arm, load_arm
+from wiggle.robot.modes import linearise
 from wiggle.robot.probes import analyse_step, principal_ratios, realised_stiffness
-from wiggle.robot.run import Commands, Push, execute
+from wiggle.robot.run import Commands, Push, execute, wxyz
 
 #: The controller's tick, s (the Panda's 1 kHz).
 DEFAULT_RATE_HZ = 1000.0
@@ -132,6 +135,9 @@ class Probe:
     damping_ratio : (3,) ζ along each principal axis, K frozen.
     settling_s : (3,) 2 % settling time along each principal axis, K frozen, s.
     apparent_mass_kg : (3,) the fitted apparent mass along each principal axis, kg.
+    mode_damping_ratio : (3,) ζ of the least-damped closed-loop mode a push along each
+        principal axis excites (:mod:`wiggle.robot.modes`; NaN with friction).
+    mode_frequency_hz : (3,) that mode's natural frequency, Hz (NaN with friction).
     playing : (3, 3) the realised K while the profile plays (NaN when not probed).
     playing_commanded : (3, 3) the commanded K over the playing pushes' steady part.
     playing_ratio : (3,) realised / commanded along each principal axis while playing.
@@ -145,6 +151,8 @@ class Probe:
     damping_ratio: np.ndarray
     settling_s: np.ndarray
     apparent_mass_kg: np.ndarray
+    mode_damping_ratio: np.ndarray
+    mode_frequency_hz: np.ndarray
     playing: np.ndarray
     playing_commanded: np.ndarray
     playing_ratio: np.ndarray
@@ -738,6 +746,14 @@ def _frozen_probe(
     k_real = realised_stiffness(np.array([r.steady_m for r in responses[:3]]), force)
     principal = responses[3:]
     ratios = np.array([r.stiffness_n_per_m for r in principal]) / lam
+    mode_zeta, mode_hz = np.full(3, np.nan), np.full(3, np.nan)
+    if not arm.friction:
+        loop = linearise(
+            arm, gains, q_start, x_d, wxyz(held.orientation[0]), stacked(k_cmd, held.damping[0])
+        )
+        for a in range(3):
+            mode = loop.along(v[:, a])
+            mode_zeta[a], mode_hz[a] = mode.damping_ratio, mode.frequency_hz
     probe = Probe(
         time_s=float(t_p),
         commanded=k_cmd,
@@ -747,6 +763,8 @@ def _frozen_probe(
         damping_ratio=np.array([r.damping_ratio for r in principal]),
         settling_s=np.array([r.settling_s for r in principal]),
         apparent_mass_kg=np.array([r.apparent_mass_kg for r in principal]),
+        mode_damping_ratio=mode_zeta,
+        mode_frequency_hz=mode_hz,
         playing=np.full((3, 3), np.nan),
         playing_commanded=np.full((3, 3), np.nan),
         playing_ratio=np.full(3, np.nan),
@@ -782,6 +800,8 @@ def write_result(result: SimulationResult, output: Path, force: bool) -> None:
             "damping_ratio": np.array([p.damping_ratio for p in probes]),
             "settling_time": np.array([p.settling_s for p in probes]),
             "apparent_mass": np.array([p.apparent_mass_kg for p in probes]),
+            "mode_damping_ratio": np.array([p.mode_damping_ratio for p in probes]),
+            "mode_frequency": np.array([p.mode_frequency_hz for p in probes]),
             "stiffness_playing": np.array([p.playing for p in probes]),
             "stiffness_playing_commanded": np.array([p.playing_commanded for p in probes]),
             "ratio_playing": np.array([p.playing_ratio for p in probes]),

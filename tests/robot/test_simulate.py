@@ -118,6 +118,9 @@ def test_friction_is_the_upper_bound(tmp_path):
     # Dry friction resists small motions: the arm looks stiffer, most along the soft axis.
     assert on.probes[0].frozen_ratio[0] > 1.02
     assert r.ok  # judged without friction
+    # The closed loop's modes exist without friction only (dry friction is no linear map).
+    assert np.all(np.isfinite(off.probes[0].mode_damping_ratio))
+    assert np.all(np.isnan(on.probes[0].mode_damping_ratio))
 
 
 def test_damping_from_the_arm_against_one_kilogram(tmp_path):
@@ -129,6 +132,10 @@ def test_damping_from_the_arm_against_one_kilogram(tmp_path):
     assert unit.damping_ratio.max() < 0.8
     np.testing.assert_allclose(arm.damping_ratio, 1.0, atol=0.15)
     assert np.all(np.abs(arm.damping_ratio - 1) < np.abs(unit.damping_ratio - 1))
+    # The modes a push along each axis excites: better damped with Λ, yet the coupled
+    # translation-rotation modes stay below critical (what a 3x3 D cannot reach).
+    assert np.all(arm.mode_damping_ratio > unit.mode_damping_ratio)
+    assert unit.mode_damping_ratio.min() < 0.6
 
 
 def test_simulating_an_export_equals_simulating_its_profile(tmp_path, wiggle):

@@ -17,6 +17,9 @@ ratio_frozen                    (P, 3)       realised / commanded per principal 
 damping_ratio                   (P, 3)       ζ per principal axis (K frozen)
 settling_time                   (P, 3)       2 % settling time per principal axis, s
 apparent_mass                   (P, 3)       fitted apparent mass per axis, kg
+mode_damping_ratio              (P, 3)       ζ of the least-damped closed-loop mode a
+                                             push along each axis excites (NaN: friction)
+mode_frequency                  (P, 3)       that mode's natural frequency, Hz
 stiffness_playing               (P, 3, 3)    realised K while playing (NaN: not probed)
 stiffness_playing_commanded     (P, 3, 3)    commanded K over the playing pushes, N/m
 ratio_playing                   (P, 3)       realised / commanded while playing
@@ -55,6 +58,8 @@ CASE_DATASETS: dict[str, tuple[tuple[int, ...], str]] = {
     "damping_ratio": ((3,), "1"),
     "settling_time": ((3,), "s"),
     "apparent_mass": ((3,), "kg"),
+    "mode_damping_ratio": ((3,), "1"),
+    "mode_frequency": ((3,), "Hz"),
     "stiffness_playing": ((3, 3), "N/m"),
     "stiffness_playing_commanded": ((3, 3), "N/m"),
     "ratio_playing": ((3,), "1"),
@@ -66,6 +71,8 @@ CASE_DATASETS: dict[str, tuple[tuple[int, ...], str]] = {
     "trace_q": ((7,), "rad"),
     "trace_tau": ((7,), "N m"),
 }
+#: Datasets a result written before they existed lacks (read back as NaN).
+LATER_DATASETS = ("mode_damping_ratio", "mode_frequency")
 CASES = ("friction_off", "friction_on")
 ATTRIBUTES = ("source_file", "robot", "target", "hold_s", "probe_force_n", "tolerance", "ok")
 #: Root attributes held as JSON text.
@@ -123,6 +130,9 @@ def read_simulation_result(path: str | Path) -> SimulationFile:
                 continue
             data = {}
             for key, (tail, _) in CASE_DATASETS.items():
+                if key in LATER_DATASETS and f"{name}/{key}" not in f:
+                    data[key] = np.full((len(f[f"{name}/probe_time"]), *tail), np.nan)
+                    continue
                 data[key] = np.asarray(dataset(f, f"{name}/{key}", path, tail)[()], dtype=float)
             probes = {
                 len(data[k])
