@@ -403,6 +403,7 @@ def _commands(source: Path, options: SimulateOptions, warnings: list[str]) -> tu
             rate,
             _filter_step(target.command_filter, options.rate_hz),
             _target_initial_kd(target),
+            prepared.damping6,
         )
         model = prepared.damping_model or options.damping
         return commands, {"damping": model.describe(), "placed": True}
@@ -452,6 +453,19 @@ def _export_commands(
     rate = 1.0 / float(np.median(np.diff(t)))
     target = _sidecar_target(meta, options.target)
     orientation = arrays.get("orientation")
+    damping = meta.get("damping", {}) if isinstance(meta, dict) else {}
+    damping6, gains = None, None
+    if "damping_6x6" in arrays:
+        damping6 = np.asarray(arrays["damping_6x6"], dtype=float)
+        if damping6.shape != (len(t), 6, 6) or not np.all(np.isfinite(damping6)):
+            raise InputError(
+                source, f"'damping_6x6' has shape {damping6.shape} or non-finite values"
+            )
+        # The rotational stiffness the 6x6 was designed for, as the export states it.
+        six = damping.get("damping_6x6") if isinstance(damping, dict) else None
+        k_rot = six.get("rotational_stiffness_nm_per_rad") if isinstance(six, dict) else None
+        if isinstance(k_rot, int | float) and k_rot > 0:
+            gains = Gains(rotational_stiffness_n_m_per_rad=float(k_rot))
     commands = Commands(
         t - t[0],
         arrays["position"],
@@ -460,9 +474,9 @@ def _export_commands(
         arrays["damping"],
         rate,
         *_sidecar_filter(meta, target, options.rate_hz),
+        damping6=damping6,
     )
-    damping = meta.get("damping", {}) if isinstance(meta, dict) else {}
-    return commands, {"damping": damping}
+    return commands, {"damping": damping, "gains": gains}
 
 
 def _bag_commands(source: Path, options: SimulateOptions) -> tuple[Commands, dict]:
@@ -478,6 +492,7 @@ def _bag_commands(source: Path, options: SimulateOptions) -> tuple[Commands, dic
         bag.damping,
         rate,
         *_sidecar_filter(bag.meta, target, options.rate_hz),
+        damping6=bag.damping6,
     )
     gains = Gains(bag.rotational_stiffness, bag.rotational_damping)
     damping = bag.meta.get("damping", {}) if isinstance(bag.meta.get("damping"), dict) else {}
@@ -749,7 +764,16 @@ def _frozen_probe(
     mode_zeta, mode_hz = np.full(3, np.nan), np.full(3, np.nan)
     if not arm.friction:
         loop = linearise(
-            arm, gains, q_start, x_d, wxyz(held.orientation[0]), stacked(k_cmd, held.damping[0])
+            arm,
+            gains,
+            q_start,
+            x_d,
+            wxyz(held.orientation[0]),
+            stacked(
+                k_cmd,
+                held.damping[0] if held.damping6 is None else held.damping6[0],
+                gains.rotational_damping,
+            ),
         )
         for a in range(3):
             mode = loop.along(v[:, a])

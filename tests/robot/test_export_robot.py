@@ -15,7 +15,7 @@ import pytest
 
 mujoco = pytest.importorskip("mujoco")
 
-from scipy.linalg import sqrtm  # noqa: E402
+from scipy.linalg import eigh, sqrtm  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
 from test_simulate import constant, rot_z, write_profile  # noqa: E402
 
@@ -41,6 +41,18 @@ def mujoco_lambda(arm, q: np.ndarray) -> np.ndarray:
     return np.linalg.inv(jp @ np.linalg.inv(full) @ jp.T)
 
 
+def mujoco_lambda6(arm, q: np.ndarray) -> np.ndarray:
+    m, d = arm.model, arm.data
+    d.qpos[:] = q
+    mujoco.mj_forward(m, d)
+    jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+    mujoco.mj_jacSite(m, d, jp, jr, arm.site)
+    j = np.vstack([jp, jr])
+    full = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, full)
+    return np.linalg.inv(j @ np.linalg.inv(full) @ j.T)
+
+
 def test_damping_follows_the_arm_along_the_path(tmp_path, wiggle):
     t = np.arange(300) / 100.0
     position = np.column_stack([0.45 + 0.05 * t, 0.1 * np.sin(t), 0.4 + 0.0 * t])
@@ -49,7 +61,7 @@ def test_damping_follows_the_arm_along_the_path(tmp_path, wiggle):
     res = wiggle("export", path, "-o", tmp_path / "e.npz", "--robot", "panda")
     assert res.returncode == 0, res.stderr
     with np.load(tmp_path / "e.npz") as z:
-        d, kk, pos = z["damping"], z["stiffness"], z["position"]
+        d, kk, pos, d6 = z["damping"], z["stiffness"], z["position"], z["damping_6x6"]
         meta = json.loads(str(z["meta"]))
     assert meta["damping"]["model"].startswith("double diagonalisation with the robot")
     assert "panda.xml" in meta["damping"]["inertia_source"]
@@ -65,6 +77,18 @@ def test_damping_follows_the_arm_along_the_path(tmp_path, wiggle):
         np.testing.assert_allclose(r, flange_down[i], atol=1e-3)
         expected = reference_damping(kk[i], mujoco_lambda(arm, joints[i]))
         np.testing.assert_allclose(d[i], expected, rtol=1e-9, atol=1e-9)
+        # The full D₆ diagonalises with K₆ = diag(K, k_rot/2 I) in the modes of
+        # scipy's generalised eigenproblem K₆ φ = λ Λ₆ φ (φᵀ Λ₆ φ = 1): φᵀ D₆ φ = 2 sqrt(λ).
+        lam6 = mujoco_lambda6(arm, joints[i])
+        k6 = np.zeros((6, 6))
+        k6[:3, :3], k6[3:, 3:] = kk[i], 5.0 * np.eye(3)
+        w, phi = eigh(k6, lam6)
+        np.testing.assert_allclose(
+            phi.T @ d6[i] @ phi, np.diag(2.0 * np.sqrt(w)), atol=1e-7 * np.abs(d6[i]).max()
+        )
+    six = meta["damping"]["damping_6x6"]
+    assert six["rotational_stiffness_nm_per_rad"] == 10.0 and "k_rot/2" in six["formula"]
+    assert meta["units"]["damping_6x6"].startswith("6x6, translation first")
     # Against 1 kg: several times more damping (the arm weighs several kilograms there).
     unit = 2.0 * np.real(sqrtm(kk[0]))
     assert np.trace(d[0]) > 1.5 * np.trace(unit)
@@ -101,9 +125,12 @@ def test_the_export_with_the_arm_s_inertia_damps_as_asked(tmp_path, wiggle):
     options = SimulateOptions(friction="off", playing=False, probe_at_s=(1.0,))
     robot = simulate(tmp_path / "robot.npz", options).frictionless.probes[0]
     unit = simulate(tmp_path / "unit.npz", options).frictionless.probes[0]
-    np.testing.assert_allclose(robot.damping_ratio, 1.0, atol=0.15)
+    # The goal: every mode a push along a principal axis excites damped as asked (the
+    # export's full D₆ is executed), where 1 kg leaves them at 0.3-0.6.
+    np.testing.assert_allclose(robot.mode_damping_ratio, 1.0, atol=0.1)
+    assert unit.mode_damping_ratio.max() < 0.7
     assert unit.damping_ratio.max() < 0.8
-    # The soft axis settles sooner (2.1 s with 1 kg, 1.5 s here: the rest is the arm's slow
-    # null-space motion, which the franka law damps with 2 sqrt(0.5) N m s/rad only).
+    # The soft axis settles sooner (about 2 s with 1 kg; what remains is the tool's slow
+    # turn on the rotational spring, k_rot = 10 N m/rad, which its push also excites).
     assert robot.settling_s[0] < 0.85 * unit.settling_s[0]
-    assert robot.settling_s.max() < 1.8
+    assert robot.settling_s.max() < 1.6

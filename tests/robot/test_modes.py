@@ -47,7 +47,7 @@ def test_the_engine_s_tick_is_the_law_linearised_by_hand(rotated):
 
     x_eq, r_eq = arm.tool_pose(q)
     quat = wxyz(Rotation.from_matrix(r_eq).as_quat())
-    loop = linearise(arm, Gains(), q, x_eq, quat, stacked(k, d))
+    loop = linearise(arm, Gains(), q, x_eq, quat, stacked(k, d, Gains().rotational_damping))
     expected = _hand_linearised(arm, q, k, d, Gains(), arm.timestep_s)
     np.testing.assert_allclose(loop.a, expected, atol=1e-5 * np.abs(expected).max())
     # The force input: one tick of M⁻¹ J_vᵀ f.

@@ -128,14 +128,20 @@ def test_damping_from_the_arm_against_one_kilogram(tmp_path):
     path = constant(tmp_path / "p.h5", k)
     unit = simulate(path, SimulateOptions(**FROZEN)).frictionless.probes[0]
     arm = simulate(path, SimulateOptions(**FROZEN, robot_inertia=True)).frictionless.probes[0]
+    # A controller with a fixed rotational block (KUKA's per-axis values) gets the 3x3 D
+    # from the translational Λ: the per-axis fit reads near 1, yet the coupled
+    # translation-rotation modes stay below critical (what a 3x3 D cannot reach).
+    fixed = simulate(path, SimulateOptions(**FROZEN, robot_inertia=True, target="kuka"))
+    three = fixed.frictionless.probes[0]
     # 1 kg under-damps a 3-6 kg arm: ζ ≈ sqrt(1 / m) per axis.
     assert unit.damping_ratio.max() < 0.8
-    np.testing.assert_allclose(arm.damping_ratio, 1.0, atol=0.15)
-    assert np.all(np.abs(arm.damping_ratio - 1) < np.abs(unit.damping_ratio - 1))
-    # The modes a push along each axis excites: better damped with Λ, yet the coupled
-    # translation-rotation modes stay below critical (what a 3x3 D cannot reach).
-    assert np.all(arm.mode_damping_ratio > unit.mode_damping_ratio)
-    assert unit.mode_damping_ratio.min() < 0.6
+    np.testing.assert_allclose(three.damping_ratio, 1.0, atol=0.15)
+    assert np.all(np.abs(three.damping_ratio - 1) < np.abs(unit.damping_ratio - 1))
+    assert np.all(three.mode_damping_ratio > unit.mode_damping_ratio)
+    assert unit.mode_damping_ratio.min() < 0.6 and three.mode_damping_ratio.min() < 0.9
+    # The generic target takes the full D₆ from Λ₆: every mode at the requested ζ.
+    np.testing.assert_allclose(arm.mode_damping_ratio, 1.0, atol=0.05)
+    assert fixed.damping.get("damping_6x6") is None
 
 
 def test_simulating_an_export_equals_simulating_its_profile(tmp_path, wiggle):
@@ -305,3 +311,27 @@ def test_a_mayr_bag_is_simulated_from_the_controller_s_initial_state(tmp_path):
     np.testing.assert_allclose(initial[:, 3:], 2.0 * np.sqrt(200.0) * np.eye(3), rtol=1e-15)
     # tau 0.1 s, as the controller configuration beside the bag sets it: per 1 ms tick
     assert step == pytest.approx(1.0 - np.exp(-1.0 / (0.1 * 1000.0)), rel=1e-9)
+
+
+def test_the_full_damping_reaches_the_wiggle_bag_and_back(tmp_path):
+    """``export --robot`` to our own layout sends D₆ as the damping matrix; read back through
+    the messages it is the npz's ``damping_6x6`` and simulates the same."""
+    from wiggle.export.bag_commands import read_bag_commands
+    from wiggle.robot.inertia import InertiaAlongPath
+    from wiggle.robot.model import load_arm
+
+    path = constant(tmp_path / "p.h5", rot_z(0.4) @ np.diag([250.0, 500.0, 800.0]) @ rot_z(0.4).T)
+    inertia = InertiaAlongPath(load_arm("panda"))
+    bag = export(path, tmp_path / "b", layout="wiggle", robot_inertia=inertia)
+    export(path, tmp_path / "e.npz", robot_inertia=inertia)
+    with np.load(tmp_path / "e.npz") as z:
+        d6, d = z["damping_6x6"], z["damping"]
+    back = read_bag_commands(bag)
+    np.testing.assert_allclose(back.damping6, d6, rtol=0, atol=1e-12)
+    # Beside it the 3x3 for a controller with a fixed rotational block: not D₆'s block.
+    assert np.abs(d6[:, :3, :3] - d).max() > 1.0
+    assert np.abs(d6[:, :3, 3:]).max() > 1.0  # the translation-rotation coupling
+    a = simulate(tmp_path / "e.npz", SimulateOptions(**FROZEN)).frictionless.probes[0]
+    b = simulate(bag, SimulateOptions(**FROZEN)).frictionless.probes[0]
+    np.testing.assert_allclose(b.mode_damping_ratio, a.mode_damping_ratio, rtol=1e-6)
+    np.testing.assert_allclose(a.mode_damping_ratio, 1.0, atol=0.05)

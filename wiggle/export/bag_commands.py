@@ -44,6 +44,8 @@ class BagCommands:
     rotational_stiffness, rotational_damping : N m/rad and N m s/rad (of the first message).
     layout : from the sidecar.
     meta : the sidecar (its ``target`` names the controller the bag was made for).
+    damping6 : (N, 6, 6) the full damping matrices, base frame, when they are not
+        ``diag(D, d_rot I)`` (``export --robot`` in the ``wiggle`` layout); else None.
     """
 
     t: np.ndarray
@@ -55,6 +57,7 @@ class BagCommands:
     rotational_damping: float
     layout: str
     meta: dict[str, Any]
+    damping6: np.ndarray | None = None
 
 
 def is_bag(path: Path) -> bool:
@@ -151,6 +154,7 @@ def _decode(
     n = len(first)
     position, orientation = np.empty((n, 3)), np.empty((n, 4))
     k, d = np.empty((n, 3, 3)), np.empty((n, 3, 3))
+    d6s = np.empty((n, 6, 6))
     k_rot = d_rot = 0.0
     for i in range(n):
         if layout == "icube":
@@ -173,16 +177,34 @@ def _decode(
                 k6 = np.diag(np.concatenate([kd, kr]))
                 d6 = np.diag(np.concatenate([fd * 2.0 * np.sqrt(kd), fr * 2.0 * np.sqrt(kr)]))
         k[i], d[i] = k6[:3, :3], d6[:3, :3]
+        d6s[i] = d6
         if i == 0:
             k_rot, d_rot = float(k6[3, 3]), float(d6[3, 3])
+    block = np.zeros((n, 6, 6))
+    block[:, :3, :3] = d
+    block[:, 3:, 3:] = d_rot * np.eye(3)
+    damping6 = None if np.array_equal(d6s, block) else d6s
     if frame == "ee":  # written in the end-effector frame: back to the base, R A Rᵀ
         from scipy.spatial.transform import Rotation
 
         r = Rotation.from_quat(orientation).as_matrix()
         k = r @ k @ np.swapaxes(r, 1, 2)
         d = r @ d @ np.swapaxes(r, 1, 2)
+        if damping6 is not None:
+            r6 = np.zeros((n, 6, 6))
+            r6[:, :3, :3] = r6[:, 3:, 3:] = r
+            damping6 = r6 @ damping6 @ np.swapaxes(r6, 1, 2)
     if np.any(np.diff(stamps) <= 0):
         raise InputError(path, "message times are not strictly increasing", f"topic {topics[0]}")
     return BagCommands(
-        (stamps - stamps[0]) / 1e9, position, orientation, k, d, k_rot, d_rot, layout, meta
+        (stamps - stamps[0]) / 1e9,
+        position,
+        orientation,
+        k,
+        d,
+        k_rot,
+        d_rot,
+        layout,
+        meta,
+        damping6,
     )

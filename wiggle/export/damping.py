@@ -27,10 +27,22 @@ Two models, both with damping ratio ζ (``--damping-ratio``, default 1 = critica
   the tool on each sample (:mod:`wiggle.robot`), sample by sample in the same double
   diagonalisation.
 
-Rotational damping (ROS 2 bag only): the same model with unit rotational inertia,
-``d_rot = 2 ζ sqrt(k_rot)`` N·m·s/rad on each rotational axis.
+* the full 6x6 (``export --robot`` beside the 3x3 above, for controllers that take a full
+  D₆): the same double diagonalisation in six dimensions (Albu-Schäffer et al. 2003 state it
+  so), on the operational-space inertia ``Λ₆(q(t)) = (J M_q⁻¹ Jᵀ)⁻¹`` and
+  ``K₆ = diag(K, k_rot/2 I)``. Why a full D₆: at the tool, translation and rotation share
+  inertia (Λ₆'s off-diagonal block), so a push along an axis also turns the tool, and with
+  a block-diagonal ``diag(D, d_rot I)`` the coupled modes keep ζ 0.6-0.8 on the Panda
+  (``wiggle simulate`` measures them, :mod:`wiggle.robot.modes`); D₆ makes every mode of
+  the task ζ. Why ``k_rot/2``: the controllers' orientation error is the vector part of the
+  error quaternion, ``sin(θ/2) n ≈ θ/2 n``, so the rotational spring they render for small
+  angles is ``k_rot/2`` (:mod:`wiggle.robot.controller`).
 
-Shapes: stiffness ``(N, 3, 3)`` N/m in, damping ``(N, 3, 3)`` N·s/m out; matrices row-major.
+Rotational damping beside a 3x3 D (the 6x6 matrices of the bag layouts): the same model with
+unit rotational inertia, ``d_rot = 2 ζ sqrt(k_rot)`` N·m·s/rad on each rotational axis.
+
+Shapes: stiffness ``(N, 3, 3)`` N/m in, damping ``(N, 3, 3)`` N·s/m out (``(N, 6, 6)``,
+translation first: N·s/m, N·s/rad, N·m·s/m, N·m·s/rad, for the full D₆); matrices row-major.
 """
 
 from __future__ import annotations
@@ -59,6 +71,9 @@ class DampingModel:
     inertia_series : (N, 3, 3) SPD inertia per sample, kg, when it changes along the
         trajectory (``export --robot``); then every batch given to :meth:`damping` and
         :meth:`unit_mass` is the N samples (or :meth:`at` picks some).
+    operational_series : (N, 6, 6) SPD operational-space inertia Λ₆ per sample (kg, kg·m,
+        kg·m²; translation first), with ``inertia_series`` (``export --robot``): the full
+        D₆ of :meth:`damping_6x6`.
     """
 
     damping_ratio: float = 1.0
@@ -66,6 +81,7 @@ class DampingModel:
     inertia_kg: tuple[tuple[float, float, float], ...] | None = None
     inertia_source: str | None = None
     inertia_series: np.ndarray | None = field(default=None, compare=False, repr=False)
+    operational_series: np.ndarray | None = field(default=None, compare=False, repr=False)
 
     @property
     def inertia(self) -> np.ndarray:
@@ -87,7 +103,12 @@ class DampingModel:
         """The model for some samples only (a series is cut to them; others are unchanged)."""
         if self.inertia_series is None:
             return self
-        return replace(self, inertia_series=self.inertia_series[index])
+        six = self.operational_series
+        return replace(
+            self,
+            inertia_series=self.inertia_series[index],
+            operational_series=None if six is None else six[index],
+        )
 
     def damping(self, stiffness: np.ndarray) -> np.ndarray:
         """D for each K: ``(N, 3, 3)`` N/m -> ``(N, 3, 3)`` N·s/m."""
@@ -98,6 +119,13 @@ class DampingModel:
         if self.inertia_kg is None:
             return damping_scalar_mass(stiffness, self.damping_ratio, self.mass_kg)
         return damping_double_diagonalisation(stiffness, self.inertia, self.damping_ratio)
+
+    def damping_6x6(self, stiffness: np.ndarray, k_rot: float) -> np.ndarray | None:
+        """The full D₆ (N, 6, 6) for each K (N, 3, 3) N/m with the rotational stiffness
+        ``k_rot`` N·m/rad, or None without an operational-space inertia series."""
+        if self.operational_series is None:
+            return None
+        return damping_6x6(stiffness, k_rot, self.operational_series, self.damping_ratio)
 
     def unit_mass(self, a: np.ndarray) -> np.ndarray:
         """``L⁻¹ A L⁻ᵀ``: a stiffness or damping in the coordinates ``y = Lᵀ x`` where the
@@ -115,7 +143,7 @@ class DampingModel:
         """Plain data for the sidecar."""
         if self.inertia_series is not None:
             eig = np.linalg.eigvalsh(self.inertia_series)
-            return {
+            out: dict[str, object] = {
                 "model": "double diagonalisation with the robot's inertia along the trajectory",
                 "formula": "K v = lambda M(t) v, M(t) = Lambda(q(t)) = (J_v M_q^-1 J_v^T)^-1",
                 "damping_ratio": self.damping_ratio,
@@ -123,6 +151,16 @@ class DampingModel:
                 "inertia_mean_kg": [list(r) for r in self.inertia.tolist()],
                 "inertia_eigenvalue_range_kg": [float(eig.min()), float(eig.max())],
             }
+            if self.operational_series is not None:
+                out["damping_6x6"] = {
+                    "model": "6-D double diagonalisation with the operational-space inertia",
+                    "formula": "K6 v = lambda Lambda6(t) v, K6 = diag(K, k_rot/2 I), "
+                    "Lambda6(t) = (J M_q^-1 J^T)^-1, D6 = Q^T diag(2 zeta sqrt(lambda)) Q",
+                    "why_k_rot_half": "the orientation error is the error quaternion's vector "
+                    "part, sin(theta/2) n: the rendered rotational stiffness is k_rot/2",
+                    "order": "translation first; row-major",
+                }
+            return out
         if self.inertia_kg is None:
             return {
                 "model": "scalar mass",
@@ -142,6 +180,36 @@ class DampingModel:
 def damping_scalar_mass(stiffness: np.ndarray, zeta: float, mass_kg: float) -> np.ndarray:
     """``D = 2 ζ sqrt(m) K^(1/2)``; ``(..., 3, 3)`` N/m -> N·s/m."""
     return 2.0 * zeta * math.sqrt(mass_kg) * sqrtm_spd(stiffness)
+
+
+def translational_inertia(operational: np.ndarray) -> np.ndarray:
+    """Λ (…, 3, 3) kg from Λ₆ (…, 6, 6): ``((Λ₆⁻¹)_tt)⁻¹ = (J_v M_q⁻¹ J_vᵀ)⁻¹``, the inertia
+    a force at the tool meets with the orientation free to turn."""
+    lam = np.linalg.inv(np.linalg.inv(operational)[..., :3, :3])
+    return symmetrise(lam)
+
+
+def damping_6x6(
+    stiffness: np.ndarray, k_rot: float, operational: np.ndarray, zeta: float
+) -> np.ndarray:
+    """The full D₆ (N, 6, 6): ``K₆ = diag(K, k_rot/2 I)`` double-diagonalised with Λ₆.
+
+    Parameters
+    ----------
+    stiffness : (N, 3, 3) SPD K, N/m.
+    k_rot : the controller's rotational stiffness, N·m/rad (renders ``k_rot/2`` for small
+        angles: module docstring).
+    operational : (N, 6, 6) SPD Λ₆, translation first.
+    zeta : damping ratio.
+    """
+    stiffness = np.asarray(stiffness, dtype=float)
+    k6 = np.zeros((len(stiffness), 6, 6))
+    k6[:, :3, :3] = stiffness
+    k6[:, 3:, 3:] = 0.5 * k_rot * np.eye(3)
+    chol = np.linalg.cholesky(operational)
+    w = np.linalg.inv(chol)
+    k_hat = symmetrise(w @ k6 @ np.swapaxes(w, 1, 2))
+    return symmetrise(2.0 * zeta * (chol @ sqrtm_spd(k_hat) @ np.swapaxes(chol, 1, 2)))
 
 
 def damping_double_diagonalisation(

@@ -20,7 +20,11 @@ Units: t s, x y z m (equilibrium point, base frame), k N/m, d N·s/m.
 JSON and NPZ hold the whole exported profile on the output grid: ``t (N,)``,
 ``position (N, 3)``, ``stiffness (N, 3, 3)``, ``damping (N, 3, 3)``, ``rotation (N, 4)``
 (tracked principal frame, x y z w), ``principal_stiffness (N, 3)``,
-``principal_damping (N, 3)``, ``valid (N,)``, ``haptic_stiffness (N, 3, 3)``; JSON nests
+``principal_damping (N, 3)``, ``valid (N,)``, ``haptic_stiffness (N, 3, 3)``, and with
+``export --robot`` (target ``generic``) ``damping_6x6 (N, 6, 6)``: the full D₆ designed on the
+arm's operational-space inertia, translation first (N·s/m, N·s/rad, N·m·s/m, N·m·s/rad),
+for a controller that takes a full 6x6 damping (``damping`` stays the 3x3 for one whose
+rotational block is fixed; :mod:`wiggle.export.damping`); JSON nests
 matrices as lists of rows (row-major), NPZ stores arrays plus ``meta`` (the sidecar as a JSON
 string). The source's compliance ``axes`` are not carried (a function of K and the
 parameters; ``rotation`` here is the tracked frame, not the source's sorted one).

@@ -7,8 +7,9 @@ namespace, ``--namespace``, equal to the controller's name). ``NS`` below is tha
 ``wiggle`` (ours; ROS 1 and 2)
     ``NS/equilibrium_pose`` ``geometry_msgs/PoseStamped``, ``NS/stiffness`` and
     ``NS/damping`` ``std_msgs/Float64MultiArray`` 6x6 row-major ``[[K, 0], [0, k_rot I]]``
-    and ``[[D, 0], [0, d_rot I]]``. Default NS ``/wiggle``. No controller subscribes to
-    these; they are for a controller of the user's.
+    and ``[[D, 0], [0, d_rot I]]`` (with ``export --robot``: the full D₆ designed on the
+    arm's operational-space inertia, :func:`wiggle.export.damping.damping_6x6`). Default NS
+    ``/wiggle``. No controller subscribes to these; they are for a controller of the user's.
 
 ``mayr`` — matthias-mayr/Cartesian-Impedance-Controller (ROS 1 branch ``ros1``, commit
 3c6b616; ROS 2 ``master``, b2a6137; ``src/cartesian_impedance_controller_ros.cpp``)
@@ -213,6 +214,8 @@ class BagSamples:
     twist : (N, 6) the reference's velocity, linear (m/s) then angular (rad/s), base frame;
         None: zero.
     accel : (N, 6) its acceleration, m/s² then rad/s², base frame; None: zero.
+    damping6 : (N, 6, 6) the full D₆ (the ``wiggle`` layout sends it as its damping
+        matrix); None: ``diag(damping, d_rot I)``.
     """
 
     stamps_ns: np.ndarray
@@ -227,6 +230,7 @@ class BagSamples:
     frame_id: str
     twist: np.ndarray | None = None
     accel: np.ndarray | None = None
+    damping6: np.ndarray | None = None
 
 
 def _central_difference(t: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -291,7 +295,12 @@ def layout_messages(
             yield 0, ns, pose
         if layout.name == "wiggle":
             yield 1, ns, m.matrix6(six_by_six(s.stiffness[i : i + 1], s.k_rot)[0])
-            yield 2, ns, m.matrix6(six_by_six(s.damping[i : i + 1], s.d_rot)[0])
+            d6 = (
+                six_by_six(s.damping[i : i + 1], s.d_rot)[0]
+                if s.damping6 is None
+                else s.damping6[i]
+            )
+            yield 2, ns, m.matrix6(d6)
         elif layout.name == "mayr":
             k = np.diagonal(s.stiffness[i])
             header = m.header(ns, s.frame_id, seq)

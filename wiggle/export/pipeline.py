@@ -48,7 +48,7 @@ from wiggle.export.checks import (
 )
 from wiggle.export.clamp import ClampReport, clamp_profile
 from wiggle.export.command_filter import CommandFilter, executed_damping_ratio, filtered
-from wiggle.export.damping import DampingModel
+from wiggle.export.damping import DampingModel, translational_inertia
 from wiggle.export.frames import PrincipalFrames, track_frames
 from wiggle.export.resample import Samples, resample, time_scaled, with_ramp_in
 from wiggle.export.stability import StabilityResult
@@ -62,8 +62,9 @@ FORMATS = ("matrix", "principal", "diagonal", "json", "npz", "rosbag2", "rosbag1
 
 
 class RobotInertia(Protocol):
-    """A robot's translational inertia along a trajectory (the robot room implements it;
-    export only calls it, and needs no physics engine of its own)."""
+    """A robot's operational-space inertia Λ₆ (N, 6, 6) along a trajectory, translation
+    first (the robot room implements it; export only calls it, and needs no physics engine
+    of its own)."""
 
     source: str
 
@@ -86,6 +87,10 @@ DAMPING_RATIO_RTOL = 0.05
 KNOWN_SUFFIXES = {*SUFFIXES.values(), ".h5", ".hdf5", ".toml", ".db3", ".mcap"} - {""}
 #: Encodings that carry the principal frame.
 FRAME_FORMATS = ("principal", "json", "npz")
+#: Outputs that carry a full 6x6 damping D₆ (``damping_6x6``): the files that hold the whole
+#: profile, and the bag layout whose messages are our own 6x6 matrices.
+FULL_DAMPING_FORMATS = ("json", "npz")
+FULL_DAMPING_LAYOUTS = ("wiggle",)
 #: Default rotational stiffness of the bag's 6x6 matrices, N·m/rad (libfranka's example: 10).
 DEFAULT_ROTATIONAL_STIFFNESS = 10.0
 #: A stiffness counts as diagonal when its off-diagonal share is at most this.
@@ -169,10 +174,11 @@ class ExportOptions:
     diagonal_only : accept a per-axis projection of K (a diagonal format or layout) that
         drops more than :data:`DIAGONAL_LOSS_TOLERANCE` of it; the loss is recorded.
     at_m : place the trajectory: its first point moves here, m (base frame), the rest with it.
-    robot_inertia : the robot's translational inertia along the trajectory, called on the
-        output samples as ``robot_inertia(t, position, orientation) -> (N, 3, 3)`` kg
-        (:class:`wiggle.robot.inertia.InertiaAlongPath`); D then comes from it sample by
-        sample instead of ``damping``'s mass or inertia. Its ``source`` names the model.
+    robot_inertia : the robot's operational-space inertia along the trajectory, called on
+        the output samples as ``robot_inertia(t, position, orientation) -> (N, 6, 6)``
+        (:class:`wiggle.robot.inertia.InertiaAlongPath`); D then comes from its translational
+        part sample by sample instead of ``damping``'s mass or inertia, and, where the target
+        and the output take one, a full D₆ from all of it. Its ``source`` names the model.
 
     Raises
     ------
@@ -427,6 +433,8 @@ class Prepared:
     samples : output grid; ``samples.stiffness`` is the K to write (after projection and
         clamping), N/m.
     damping : (N, 3, 3) the D to write, N·s/m.
+    damping6 : (N, 6, 6) the full D₆ to write beside it (``export --robot`` to a target and
+        output that take one), translation first, row-major; else None.
     frames : tracked principal frames (encodings with a frame), else None.
     report : the checks on what will be written.
     clamp : what ``clamp`` changed (None without ``clamp``).
@@ -465,6 +473,7 @@ class Prepared:
     frame: np.ndarray | None = None
     executed: Executed | None = None
     damping_model: DampingModel | None = None
+    damping6: np.ndarray | None = None
 
     def in_stiffness_frame(self, a: np.ndarray) -> np.ndarray:
         """(N, 3, 3) base-frame matrices as written: in the stiffness frame."""
@@ -728,11 +737,21 @@ def prepare(profile: Profile, options: ExportOptions) -> Prepared:
                 "(give --orientation, or compute with a trajectory that has qx,qy,qz,qw)",
             )
         frame = Rotation.from_quat(s.orientation).as_matrix()
+    full = (
+        target.full_damping
+        and frame is None
+        and (
+            options.format in FULL_DAMPING_FORMATS
+            or (options.format in BAG_FORMATS and options.layout in FULL_DAMPING_LAYOUTS)
+        )
+    )
     if options.robot_inertia is not None:
         # The arm's own inertia at each output sample: D follows the robot, not 1 kg.
+        six = options.robot_inertia(s.t, s.position, s.orientation)
         model = replace(
             model,
-            inertia_series=options.robot_inertia(s.t, s.position, s.orientation),
+            inertia_series=translational_inertia(six),
+            operational_series=six if full else None,
             inertia_source=options.robot_inertia.source,
         )
     k_framed = s.stiffness if frame is None else to_frame(s.stiffness, frame)
@@ -759,6 +778,7 @@ def prepare(profile: Profile, options: ExportOptions) -> Prepared:
         k, clamp_report = clamp_profile(s.t, k, model, lo, hi)
 
     d = model.damping(k)
+    d6 = None if options.diagonal else model.damping_6x6(k, options.rotational_stiffness)
     frames = track_frames(k) if options.format in FRAME_FORMATS else None
     offaxis = None
     if options.format == "principal" and frames is not None:
@@ -873,6 +893,7 @@ def prepare(profile: Profile, options: ExportOptions) -> Prepared:
         frame=frame,
         executed=executed,
         damping_model=model,
+        damping6=d6,
     )
 
 

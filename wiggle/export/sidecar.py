@@ -63,6 +63,10 @@ def build_sidecar(
     }
     if enc in ("rosbag1", "rosbag2"):
         units.update({"rotational_stiffness": "N m/rad", "rotational_damping": "N m s/rad"})
+    if prepared.damping6 is not None:
+        units["damping_6x6"] = (
+            "6x6, translation first, row-major: N s/m, N s/rad (rows 1-3); N m s/m, N m s/rad"
+        )
     columns = COLUMNS.get(enc)
     if s.orientation is not None:
         units["orientation"] = "quaternion (x, y, z, w), base frame"
@@ -186,6 +190,9 @@ def build_sidecar(
         }
     if o.ros is not None:
         meta["bag"] = _bag_block(prepared)
+    six = meta["damping"].get("damping_6x6")
+    if prepared.damping6 is not None and isinstance(six, dict):
+        six["rotational_stiffness_nm_per_rad"] = o.rotational_stiffness
     return _plain(meta)
 
 

@@ -44,6 +44,9 @@ class Target:
         starts, before any command (isotropic, N/m; None: not stated, or not filtered).
     initial_damping_n_s_per_m : its damping then, N·s/m (isotropic).
     initial_source : where the initial state is stated.
+    full_damping : the controller takes a full 6x6 damping D₆ (translation-rotation blocks):
+        with ``export --robot`` it gets one designed on the arm's Λ₆
+        (:func:`wiggle.export.damping.damping_6x6`) beside the 3x3 D.
     """
 
     name: str
@@ -63,6 +66,7 @@ class Target:
     initial_stiffness_n_per_m: float | None = None
     initial_damping_n_s_per_m: float | None = None
     initial_source: str = ""
+    full_damping: bool = False
 
     def as_dict(self) -> dict[str, object]:
         """Plain data for the sidecar."""
@@ -124,6 +128,7 @@ TARGETS: dict[str, Target] = {
         name="generic",
         description="any impedance controller; bounds are the profile's own [K_min, K_max]",
         sources=("the profile's stored parameters, method.k_min_n_per_m / k_max_n_per_m",),
+        full_damping=True,
     ),
     "franka": Target(
         name="franka",

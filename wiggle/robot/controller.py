@@ -9,7 +9,10 @@ The law of franka_ros ``franka_example_controllers/src/cartesian_impedance_examp
         + (I - Jᵀ J^{T+}) (k_ns (q_ns - q) - 2 sqrt(k_ns) q̇)   the null space, toward q_ns
         + c(q, q̇) + g(q)                          Coriolis and gravity, compensated
 
-with ``K₆ = diag(K(t), k_rot I)``, ``D₆ = diag(D(t), d_rot I)``, the reference twist zero (as
+with ``K₆ = diag(K(t), k_rot I)`` and ``D₆ = diag(D(t), d_rot I)`` as both controllers hold
+them, or a full 6x6 ``D₆(t)`` (its translation-rotation blocks: damping designed on the arm's
+6-D operational-space inertia, :func:`wiggle.export.damping.damping_6x6`), the reference twist
+zero (as
 both controllers have it), the torque rate saturated (1 N m per 1 ms tick, their
 ``delta_tau_max``) and the torque clipped to the joint limits. On a real Franka the robot adds
 g(q) itself; in the engine the controller adds it, so the engine compensates nothing.
@@ -82,7 +85,7 @@ class CartesianImpedance:
         self._quat = np.zeros(4)
         self._quat_inv = np.zeros(4)
         self._quat_err = np.zeros(4)
-        #: [position error (3); tool twist (6)]: K and D act on its first six as one (3, 6).
+        #: [position error (3); tool twist (6)]: the operand's translational rows act on it.
         self._ev = np.zeros(9)
         self._wrench = np.zeros(6)
         self._r3 = np.zeros(3)
@@ -94,7 +97,6 @@ class CartesianImpedance:
         self._k_ns = gains.nullspace_stiffness_n_m_per_rad
         self._d_ns = 2.0 * math.sqrt(self._k_ns)
         self._k_rot = gains.rotational_stiffness_n_m_per_rad
-        self._d_rot = gains.rotational_damping
         self._dtau = DELTA_TAU_MAX_N_M_PER_S * arm.timestep_s
         self._limit = arm.limits.torque
         self._neg_limit = -arm.limits.torque
@@ -104,7 +106,7 @@ class CartesianImpedance:
         self._xpos, self._xmat = d.site_xpos[arm.site], d.site_xmat[arm.site]
         self._jp, self._jr = self._jac_full[:3], self._jac_full[3:]
         ev, w = self._ev, self._wrench
-        self._e, self._tw, self._e6, self._tw_rot = ev[:3], ev[3:], ev[:6], ev[6:]
+        self._e, self._tw = ev[:3], ev[3:]
         self._w_lin, self._w_rot = w[:3], w[3:]
         self._err_xyz = self._quat_err[1:]
         if self._direct:
@@ -121,8 +123,9 @@ class CartesianImpedance:
         ----------
         position_d : (3,) m, the equilibrium position.
         quat_d : (4,) the equilibrium orientation, (w, x, y, z).
-        kd : (3, 6) ``[K | D]``: the stiffness (N/m) beside the damping (N s/m), base
-            frame, C-contiguous (:func:`stacked`).
+        kd : (3, 15) the impedance (:func:`stacked`): ``[K | D_tt | D_tr]`` (the translational
+            rows of K₆ and D₆) beside ``[D_rt | D_rr]`` (D₆'s rotational rows); N/m, N s/m,
+            N s/rad, N m s/m, N m s/rad; base frame; k_rot comes from the gains.
         """
         # Every line is one call on a preallocated buffer: on arrays this small a numpy or
         # MuJoCo call costs about a microsecond, far more than its arithmetic.
@@ -146,9 +149,9 @@ class CartesianImpedance:
         mj.mju_negQuat(self._quat_inv, qc)
         mj.mju_mulQuat(self._quat_err, self._quat_inv, qd)
         # w = K₆ e + D₆ J q̇ (the task wrench, sign flipped); e_rot = -R (q⁻¹ q_d).xyz.
-        np.matmul(kd, self._e6, out=self._w_lin)
+        np.matmul(kd[:, :9], self._ev, out=self._w_lin)
         mj.mju_mulMatVec3(self._r3, rot, self._err_xyz)
-        np.multiply(self._tw_rot, self._d_rot, out=self._w_rot)
+        np.matmul(kd[:, 9:], self._tw, out=self._w_rot)
         mj.mju_addToScl(self._w_rot, self._r3, -self._k_rot)
         # The null-space torque v - Jᵀ (J Jᵀ)⁻¹ J v, v = k_ns (q_ns - q) - d_ns q̇, without
         # forming the projector; MuJoCo's Cholesky on J Jᵀ.
@@ -176,6 +179,23 @@ class CartesianImpedance:
         return tau
 
 
-def stacked(stiffness: np.ndarray, damping: np.ndarray) -> np.ndarray:
-    """``[K | D]``, (…, 3, 6) C-contiguous, from (…, 3, 3) K and D: the controller's operand."""
-    return np.ascontiguousarray(np.concatenate([stiffness, damping], axis=-1), dtype=float)
+def stacked(stiffness: np.ndarray, damping: np.ndarray, d_rot: float) -> np.ndarray:
+    """The controller's operand (…, 3, 15), C-contiguous: ``[K | D_tt | D_tr | D_rt | D_rr]``.
+
+    Parameters
+    ----------
+    stiffness : (…, 3, 3) K, N/m.
+    damping : (…, 3, 3) D (then ``D₆ = diag(D, d_rot I)``), or (…, 6, 6) the full D₆
+        (row-major, translation first).
+    d_rot : N m s/rad, the rotational damping beside a 3x3 D.
+    """
+    stiffness = np.asarray(stiffness, dtype=float)
+    damping = np.asarray(damping, dtype=float)
+    if damping.shape[-1] == 6:
+        d6 = damping
+    else:
+        d6 = np.zeros((*damping.shape[:-2], 6, 6))
+        d6[..., :3, :3] = damping
+        d6[..., 3:, 3:] = d_rot * np.eye(3)
+    parts = [stiffness, d6[..., :3, :3], d6[..., :3, 3:], d6[..., 3:, :3], d6[..., 3:, 3:]]
+    return np.ascontiguousarray(np.concatenate(parts, axis=-1), dtype=float)

@@ -108,7 +108,7 @@ def linearise(
     Parameters
     ----------
     position_d : (3,) m and ``quat_d`` (4,) (w, x, y, z): the held command's pose.
-    kd : (3, 6) ``[K | D]`` held (:func:`~wiggle.robot.controller.stacked`).
+    kd : (3, 15) the impedance held (:func:`~wiggle.robot.controller.stacked`).
 
     The arm's state is left as :func:`wiggle.robot.run.execute` starts it (reset, then
     ``q_eq``). Raises ValueError for a model with joint friction.

@@ -41,6 +41,9 @@ class Commands:
     filter_step : the controller's per-tick filter share in (0, 1] (1: no filter).
     initial_kd : (3, 6) ``[K | D]`` the controller holds when it starts, which its filter
         moves from (None: the first command, as if it held it already).
+    damping6 : (N, 6, 6) the full D₆ (row-major, translation first; N s/m, N s/rad,
+        N m s/m, N m s/rad) when the command carries one: it replaces ``diag(damping, d_rot
+        I)``; ``damping`` is then its translational block.
     """
 
     t: np.ndarray
@@ -51,6 +54,7 @@ class Commands:
     rate_hz: float
     filter_step: float = 1.0
     initial_kd: np.ndarray | None = None
+    damping6: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.t)
@@ -70,6 +74,7 @@ class Commands:
             self.damping[s],
             self.rate_hz,
             1.0,
+            damping6=None if self.damping6 is None else self.damping6[s],
         )
 
 
@@ -149,16 +154,18 @@ def execute(
     dt = arm.timestep_s
     ticks = round(duration_s / dt)
     quat = wxyz(np.asarray(commands.orientation, dtype=float))
-    kd = stacked(commands.stiffness, commands.damping)
+    d_rot = gains.rotational_damping
+    kd = stacked(
+        commands.stiffness,
+        commands.damping if commands.damping6 is None else commands.damping6,
+        d_rot,
+    )
     position = np.ascontiguousarray(commands.position, dtype=float)
     n, rate, a = len(commands), commands.rate_hz, commands.filter_step
     # The executed values start where the controller starts (its own state, else the first
     # command), and its filter moves them from there.
-    kd_run = (
-        kd[0].copy()
-        if commands.initial_kd is None
-        else np.array(commands.initial_kd, dtype=float, order="C")
-    )
+    initial = commands.initial_kd
+    kd_run = kd[0].copy() if initial is None else stacked(initial[:, :3], initial[:, 3:], d_rot)
     x_run, q_run = position[0].copy(), quat[0].copy()
     site, site_body = arm.site, int(m.site_bodyid[arm.site])
     # Pushes and windows as tick events, walked with a pointer each (they may overlap
