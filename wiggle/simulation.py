@@ -49,7 +49,7 @@ from wiggle.robot.controller import Gains, stacked
 from wiggle.robot.ik import FLANGE_DOWN, JointPath, follow_trajectory
 from wiggle.robot.model import Arm, load_arm
 from wiggle.robot.modes import linearise
-from wiggle.robot.probes import analyse_step, principal_ratios, realised_stiffness
+from wiggle.robot.probes import STEADY_SHARE, analyse_step, principal_ratios, realised_stiffness
 from wiggle.robot.run import Commands, Push, execute, wxyz
 
 #: The controller's tick, s (the Panda's 1 kHz).
@@ -268,12 +268,12 @@ def simulate(
     arm = load_arm(options.robot, friction=False, tool_offset_m=options.tool_offset_m)
     path = _joint_path(arm, commands, source)
     inertia = np.array([arm.translational_inertia(q) for q in path.q[:: max(1, len(path.q) // 50)]])
-    first = _probe_times(commands, options, HOLD_MIN_S, source, check_gaps=False)
-    hold = _hold_s(commands, inertia, [_index(commands, t) for t in first])
-    probe_times = _probe_times(commands, options, hold, source)
     gains = info.get("gains") or Gains(
         rotational_stiffness_n_m_per_rad=options.rotational_stiffness
     )
+    first = _probe_times(commands, options, HOLD_MIN_S, source, check_gaps=False)
+    hold = _hold_s(arm, gains, commands, path, [_index(commands, t) for t in first])
+    probe_times = _probe_times(commands, options, hold, source)
     for friction in frictions:
         run_arm = arm if not friction else load_arm(options.robot, True, options.tool_offset_m)
         cases.append(_case(run_arm, commands, path, probe_times, hold, options, gains, progress))
@@ -600,24 +600,33 @@ def _joint_path(arm: Arm, commands: Commands, source: Path) -> JointPath:
     )
 
 
-def _hold_s(commands: Commands, inertia: np.ndarray, indices: list[int]) -> float:
-    """A push's hold: ten time constants of the slowest mode at the probe times, where the
-    modes are the roots of ``det(Λ s² + D s + K) = 0`` (Λ the arm's translational inertia),
-    (the arm couples more modes, some slower: hence the margin over e⁻⁶ = 0.25 %)."""
-    lam = inertia.mean(axis=0)
-    slowest = math.inf
-    inv = np.linalg.inv(lam)
+def _hold_s(
+    arm: Arm, gains: Gains, commands: Commands, path: JointPath, indices: list[int]
+) -> float:
+    """A push's hold: the time every push at the probe times takes to reach its steady
+    displacement (:meth:`wiggle.robot.modes.ClosedLoop.steady_after_s`, the arm linearised
+    there), so that the last tenth of the hold is the final displacement and the settling
+    time is measured against it: the tool's turn on the rotational spring is slower than the
+    translation (0.4 s time constant on the Panda at k_rot = 10 N m/rad), and a hold sized
+    for the translation alone ended inside that tail (realised K 1 % high, settling short)."""
+    hold = 0.0
     for i in indices:
-        a = np.block(
-            [
-                [np.zeros((3, 3)), np.eye(3)],
-                [-inv @ commands.stiffness[i], -inv @ commands.damping[i]],
-            ]
+        held = commands.frozen_at(i)
+        k = held.stiffness[0]
+        d = held.damping[0] if held.damping6 is None else held.damping6[0]
+        loop = linearise(
+            arm,
+            gains,
+            _path_q(path, commands, i),
+            held.position[0],
+            wxyz(held.orientation[0]),
+            stacked(k, d, gains.rotational_damping),
         )
-        slowest = min(slowest, float(np.min(-np.linalg.eigvals(a).real)))
-    if not slowest > 0:
+        directions = list(np.eye(3)) + list(np.linalg.eigh(k)[1].T)
+        hold = max(hold, *(loop.steady_after_s(u) for u in directions))
+    if not np.isfinite(hold):
         return HOLD_MAX_S
-    return float(min(HOLD_MAX_S, max(HOLD_MIN_S, 10.0 / slowest)))
+    return float(min(HOLD_MAX_S, max(HOLD_MIN_S, hold / (1.0 - STEADY_SHARE))))
 
 
 def _index(commands: Commands, t: float) -> int:

@@ -130,7 +130,8 @@ def test_the_export_with_the_arm_s_inertia_damps_as_asked(tmp_path, wiggle):
     np.testing.assert_allclose(robot.mode_damping_ratio, 1.0, atol=0.1)
     assert unit.mode_damping_ratio.max() < 0.7
     assert unit.damping_ratio.max() < 0.8
-    # The soft axis settles sooner (about 2 s with 1 kg; what remains is the tool's slow
-    # turn on the rotational spring, k_rot = 10 N m/rad, which its push also excites).
-    assert robot.settling_s[0] < 0.85 * unit.settling_s[0]
-    assert robot.settling_s.max() < 1.6
+    # The soft axis settles sooner (2.0 s with 1 kg, 1.7 s here: critical damping of the
+    # slowest mode its push excites, the tool's turn on the rotational spring, k_rot = 10 N
+    # m/rad); the stiffer ones in half a second.
+    assert robot.settling_s[0] < 0.9 * unit.settling_s[0]
+    assert robot.settling_s.max() < 1.8 and robot.settling_s[1:].max() < 0.8

@@ -96,13 +96,16 @@ def test_time_varying_profile_is_realised_while_it_plays(tmp_path):
     g = 300.0 + 500.0 * t / t[-1]  # 300 -> 800 N/m along x over 8 s
     k = np.array([np.diag([gi, 700.0, 900.0]) for gi in g])
     path = write_profile(tmp_path / "p.h5", t, k)
-    r = simulate(path, SimulateOptions(friction="off", probe_at_s=(0.3, 6.0)))
+    # Each push is held until the slowest mode it excites has decayed (3.5 s with the 1 kg
+    # default damping), and released as long: two probes 7.2 s apart.
+    r = simulate(path, SimulateOptions(friction="off", probe_at_s=(0.3, 7.5)))
     for probe in r.frictionless.probes:
         assert np.all(np.isfinite(probe.playing_ratio))
         np.testing.assert_allclose(probe.playing_ratio, 1.0, atol=0.02)
         np.testing.assert_allclose(probe.frozen_ratio, 1.0, atol=0.02)
         # The commanded K while the push settles, against the profile's own at that time.
         assert probe.playing_commanded[0, 0] > probe.commanded[0, 0]
+    assert 3.0 < r.hold_s < 4.5
     assert r.frictionless.tracking_max_m < 1e-3
 
 

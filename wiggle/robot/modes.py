@@ -33,6 +33,9 @@ from wiggle.robot.model import Arm
 
 #: A mode counts along an axis when its term carries this share of the steady displacement.
 PARTICIPATION = 0.1
+#: :meth:`ClosedLoop.steady_after_s`: a mode's term is gone below this share of the steady
+#: displacement (a twentieth of the 2 % settling band).
+RESIDUE = 0.001
 #: Central-difference steps: joint positions (rad), velocities (rad/s), the force (N).
 STEP_Q, STEP_DQ, STEP_F = 1e-7, 1e-6, 1e-3
 
@@ -77,16 +80,30 @@ class ClosedLoop:
         """(14,) ζ of each pole."""
         return -self.poles.real / np.abs(self.poles)
 
-    def along(self, direction: np.ndarray) -> AxisMode:
-        """The least-damped mode carrying :data:`PARTICIPATION` of a push along ``direction``."""
+    def shares(self, direction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The poles (14,) 1/s and each one's share of a push along ``direction`` (14,)."""
         u = np.asarray(direction, dtype=float) / np.linalg.norm(direction)
         z, v = np.linalg.eig(self.a)
         alpha = np.linalg.solve(v, self.b @ u)
         gamma = (u @ self.c) @ v
         terms = gamma * alpha / (1.0 - z)
         steady = float(np.real(terms.sum()))
-        share = np.abs(terms) / abs(steady)
-        poles = np.log(z.astype(complex)) / self.dt
+        return np.log(z.astype(complex)) / self.dt, np.abs(terms) / abs(steady)
+
+    def steady_after_s(self, direction: np.ndarray) -> float:
+        """How long a push along ``direction`` takes to reach its steady displacement, s:
+        the time after which every mode's term ``share · e^(Re(s) t)`` is below
+        :data:`RESIDUE` of it. (A nearly repeated pole, as critical damping makes, has two
+        large terms that cancel: their shares overstate it, so the time is an upper bound.)"""
+        poles, shares = self.shares(direction)
+        counted = shares > RESIDUE
+        if not counted.any():
+            return 0.0
+        return float(np.max(np.log(shares[counted] / RESIDUE) / -poles.real[counted]))
+
+    def along(self, direction: np.ndarray) -> AxisMode:
+        """The least-damped mode carrying :data:`PARTICIPATION` of a push along ``direction``."""
+        poles, share = self.shares(direction)
         zeta = -poles.real / np.abs(poles)
         counted = np.flatnonzero(share >= PARTICIPATION)
         if len(counted) == 0:  # no single mode dominates: the largest one
