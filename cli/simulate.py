@@ -110,9 +110,10 @@ def print_simulation(result: SimulationResult) -> None:
     for case in result.cases:
         title = "friction on (upper bound)" if case.friction else "friction off"
         table = Table(title=f"{title}: realised / commanded along K's principal axes")
-        columns = ["t s", "K N/m", "frozen", "playing", "ζ fit", "settle s", "mass kg"]
+        columns = ["t s", "K N/m", "frozen", "playing"]
         if not case.friction:
-            columns += ["mode ζ", "mode Hz"]
+            columns += ["ζ mode", "Hz"]
+        columns += ["ζ fit", "settle s", "mass kg"]
         for column in columns:
             table.add_column(column, justify="right")
         for p in case.probes:
@@ -123,14 +124,25 @@ def print_simulation(result: SimulationResult) -> None:
                     f"{k[a]:.0f}",
                     f"{p.frozen_ratio[a]:.3f}",
                     "-" if not np.isfinite(p.playing_ratio[a]) else f"{p.playing_ratio[a]:.3f}",
+                ]
+                if not case.friction:
+                    row += [f"{p.mode_damping_ratio[a]:.2f}", f"{p.mode_frequency_hz[a]:.2f}"]
+                row += [
                     f"{p.damping_ratio[a]:.2f}",
                     f"{p.settling_s[a]:.2f}",
                     f"{p.apparent_mass_kg[a]:.1f}",
                 ]
-                if not case.friction:
-                    row += [f"{p.mode_damping_ratio[a]:.2f}", f"{p.mode_frequency_hz[a]:.2f}"]
                 table.add_row(*row)
         out.print(table)
+        modes = np.array([p.mode_damping_ratio for p in case.probes])
+        if not case.friction and np.isfinite(modes).any():
+            zeta = result.damping.get("damping_ratio") if isinstance(result.damping, dict) else None
+            asked = f" (requested {zeta:g})" if isinstance(zeta, int | float) else ""
+            settle = max(float(p.settling_s.max()) for p in case.probes)
+            out.print(
+                f"least-damped mode a push excites: ζ {np.nanmin(modes):.2f}-"
+                f"{np.nanmax(modes):.2f}{asked}; every axis settled within {settle:.2f} s"
+            )
         out.print(
             f"tracking error max {case.tracking_max_m * 1000:.2f} mm, rms "
             f"{case.tracking_rms_m * 1000:.2f} mm; torque use max "

@@ -5,7 +5,9 @@ principal stiffness (N/m):
 
 * realised stiffness (K frozen: circles; while playing: triangles), the identity line and
   the result's tolerance band; friction off filled, friction on hollow;
-* the damping ratio ζ (K frozen), with the requested ζ;
+* the damping ratio (K frozen), with the requested ζ ± 10 %: circles the least-damped
+  closed-loop mode a push along the axis excites (friction off: :mod:`wiggle.robot.modes`),
+  crosses the second-order fit along the axis (a blend of the modes);
 * the 2 % settling time, s.
 """
 
@@ -75,13 +77,18 @@ def plot_simulation(
                     edgecolors=colour,
                     zorder=3,
                 )
+            mode = data["mode_damping_ratio"][:, a]
+            if np.isfinite(mode).any():
+                ax_z.scatter(
+                    k_cmd[:, a], mode, marker="o", facecolors=face, edgecolors=colour, zorder=3
+                )
             ax_z.scatter(
                 k_cmd[:, a],
                 data["damping_ratio"][:, a],
-                marker="o",
-                facecolors=face,
-                edgecolors=colour,
-                zorder=3,
+                marker="x",
+                color=colour,
+                alpha=0.35 if hollow else 0.7,
+                zorder=2,
             )
             ax_s.scatter(
                 k_cmd[:, a],
@@ -107,12 +114,12 @@ def plot_simulation(
     )
     if requested is not None:
         ax_z.axhline(requested, color="0.3", lw=0.8, label=f"requested ζ = {requested:g}")
-        ax_z.axhspan(0.9 * requested, 1.1 * requested, color="0.9")
+        ax_z.axhspan(0.9 * requested, 1.1 * requested, color="0.9", label="±10 %")
         ax_z.legend(loc="best", fontsize=7)
     ax_z.set(
         xlabel="commanded principal stiffness [N/m]",
         ylabel="ζ",
-        title="damping ratio (K frozen)",
+        title="damping ratio (o mode, x fit; K frozen)",
     )
     ax_s.set(
         xlabel="commanded principal stiffness [N/m]",
