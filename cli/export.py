@@ -309,13 +309,18 @@ def print_export_result(result: ExportResult, check_only: bool) -> None:
         table.add_row("samples", f"{len(s)} ({p.warmup_samples} warm-up)")
         table.add_row("time", f"{s.t[0]:.3f} – {s.t[-1]:.3f} s (time scale {o.time_scale:g})")
         table.add_row("rate", f"{p.source_rate_hz:g} Hz -> {p.output_rate_hz:g} Hz")
-        d = o.damping.describe()
-        mass = d.get("mass_kg", None)
-        table.add_row(
-            "damping",
-            f"zeta {o.damping.damping_ratio:g}, "
-            + (f"mass {mass:g} kg" if mass is not None else f"inertia {o.damping.inertia_source}"),
-        )
+        model = p.damping_model or o.damping
+        d = model.describe()
+        mass, span = d.get("mass_kg"), d.get("inertia_eigenvalue_range_kg")
+        if isinstance(span, list):
+            what = f"the arm's inertia along the path, {span[0]:.2g}-{span[1]:.2g} kg"
+            if p.damping6 is not None:
+                what += "; and the full 6x6 from its operational-space inertia (damping_6x6)"
+        elif mass is not None:
+            what = f"mass {mass:g} kg"
+        else:
+            what = f"inertia {model.inertia_source}"
+        table.add_row("damping", f"zeta {model.damping_ratio:g}, {what}")
         table.add_row("target", p.target.name)
         if o.format == "diagonal":
             table.add_row(
