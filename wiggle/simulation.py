@@ -450,6 +450,8 @@ def _export_commands(
     t = arrays["t"]
     if len(t) < 2 or np.any(np.diff(t) <= 0):
         raise InputError(source, "time must hold at least 2 strictly increasing samples", "t")
+    if isinstance(meta, dict) and meta.get("stiffness_frame") == "ee":
+        _to_base_frame(source, arrays)
     rate = 1.0 / float(np.median(np.diff(t)))
     target = _sidecar_target(meta, options.target)
     orientation = arrays.get("orientation")
@@ -477,6 +479,22 @@ def _export_commands(
         damping6=damping6,
     )
     return commands, {"damping": damping, "gains": gains}
+
+
+def _to_base_frame(source: Path, arrays: dict[str, np.ndarray]) -> None:
+    """K, D and D₆ of an export written in the end-effector frame, back in the base frame
+    (``R A Rᵀ`` per sample, R the orientation's rotation; both blocks of D₆)."""
+    from scipy.spatial.transform import Rotation
+
+    if "orientation" not in arrays:
+        raise InputError(source, "is in the end-effector frame but holds no orientation")
+    r = Rotation.from_quat(np.asarray(arrays["orientation"], dtype=float)).as_matrix()
+    for name in ("stiffness", "damping"):
+        arrays[name] = r @ arrays[name] @ np.swapaxes(r, 1, 2)
+    if "damping_6x6" in arrays:
+        r6 = np.zeros((len(r), 6, 6))
+        r6[:, :3, :3] = r6[:, 3:, 3:] = r
+        arrays["damping_6x6"] = r6 @ np.asarray(arrays["damping_6x6"]) @ np.swapaxes(r6, 1, 2)
 
 
 def _bag_commands(source: Path, options: SimulateOptions) -> tuple[Commands, dict]:

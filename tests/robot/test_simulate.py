@@ -246,7 +246,8 @@ def export(path, output, **options):
 
     name = output.name
     fmt = "rosbag1" if name.endswith(".bag") else "npz" if name.endswith(".npz") else "rosbag2"
-    opts = ExportOptions(format=fmt, rate_hz=1000.0, orientation=(1.0, 0.0, 0.0, 0.0), **options)
+    options.setdefault("orientation", (1.0, 0.0, 0.0, 0.0))
+    opts = ExportOptions(format=fmt, rate_hz=1000.0, **options)
     export_profile(path, output, opts)
     return output
 
@@ -338,3 +339,38 @@ def test_the_full_damping_reaches_the_wiggle_bag_and_back(tmp_path):
     b = simulate(bag, SimulateOptions(**FROZEN)).frictionless.probes[0]
     np.testing.assert_allclose(b.mode_damping_ratio, a.mode_damping_ratio, rtol=1e-6)
     np.testing.assert_allclose(a.mode_damping_ratio, 1.0, atol=0.05)
+
+
+def test_an_export_in_the_end_effector_frame_simulates_as_in_the_base_frame(tmp_path):
+    """``--stiffness-frame ee`` writes K, D and D₆ in each sample's tool frame and says so
+    in the sidecar; simulate turns them back (a rotated tool: the frames differ)."""
+    import json
+
+    from scipy.spatial.transform import Rotation
+
+    from wiggle.robot.inertia import InertiaAlongPath
+    from wiggle.robot.model import load_arm
+
+    path = constant(tmp_path / "p.h5", rot_z(0.4) @ np.diag([250.0, 500.0, 800.0]) @ rot_z(0.4).T)
+    inertia = InertiaAlongPath(load_arm("panda"))
+    tilted = (0.9238795, 0.3826834, 0.0, 0.0)  # flange down, turned 45° about z
+    base = export(path, tmp_path / "b.npz", robot_inertia=inertia, orientation=tilted)
+    ee = export(
+        path, tmp_path / "e.npz", robot_inertia=inertia, orientation=tilted, stiffness_frame="ee"
+    )
+    with np.load(base) as zb, np.load(ee) as ze:
+        meta = json.loads(str(ze["meta"]))
+        r = Rotation.from_quat(ze["orientation"][0]).as_matrix()
+        np.testing.assert_allclose(ze["stiffness"][0], r.T @ zb["stiffness"][0] @ r, atol=1e-9)
+        r6 = np.zeros((6, 6))
+        r6[:3, :3] = r6[3:, 3:] = r
+        np.testing.assert_allclose(
+            ze["damping_6x6"][0], r6.T @ zb["damping_6x6"][0] @ r6, atol=1e-9
+        )
+        assert np.abs(ze["stiffness"][0] - zb["stiffness"][0]).max() > 1.0
+    assert meta["stiffness_frame"] == "ee" and "end-effector" in meta["stiffness_frame_note"]
+    a = simulate(base, SimulateOptions(**FROZEN)).frictionless.probes[0]
+    b = simulate(ee, SimulateOptions(**FROZEN)).frictionless.probes[0]
+    np.testing.assert_allclose(b.commanded, a.commanded, atol=1e-9)
+    np.testing.assert_allclose(b.mode_damping_ratio, a.mode_damping_ratio, atol=1e-6)
+    np.testing.assert_allclose(b.frozen_ratio, 1.0, atol=0.02)

@@ -193,7 +193,7 @@ def write_encoded(prepared: Prepared, out: Path, meta: dict, force: bool) -> Non
             if q is not None:
                 arrays["orientation"] = q
             if prepared.damping6 is not None:
-                arrays["damping_6x6"] = prepared.damping6
+                arrays["damping_6x6"] = prepared.in_stiffness_frame(prepared.damping6)
             (write_json if o.format == "json" else write_npz)(tmp_out, arrays, meta)
         tmp_side.write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
 
@@ -226,7 +226,9 @@ def bag_samples(prepared: Prepared, k: np.ndarray, d: np.ndarray) -> BagSamples:
         stiffness=k,
         damping=d,
         inertia=model.inertia,
-        damping6=prepared.damping6,
+        damping6=None
+        if prepared.damping6 is None
+        else prepared.in_stiffness_frame(prepared.damping6),
         k_rot=o.rotational_stiffness,
         d_rot=model.rotational_damping(o.rotational_stiffness),
         j_rot=1.0,

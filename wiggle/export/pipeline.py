@@ -476,8 +476,15 @@ class Prepared:
     damping6: np.ndarray | None = None
 
     def in_stiffness_frame(self, a: np.ndarray) -> np.ndarray:
-        """(N, 3, 3) base-frame matrices as written: in the stiffness frame."""
-        return a if self.frame is None else to_frame(a, self.frame)
+        """(N, 3, 3) base-frame matrices as written: in the stiffness frame; (N, 6, 6) ones
+        (translation first) with the frame's rotation on both blocks."""
+        if self.frame is None:
+            return a
+        if a.shape[-1] == 6:
+            r6 = np.zeros((len(a), 6, 6))
+            r6[:, :3, :3] = r6[:, 3:, 3:] = self.frame
+            return symmetrise(np.swapaxes(r6, 1, 2) @ a @ r6)
+        return to_frame(a, self.frame)
 
     @property
     def near_equal_spans(self) -> tuple[Span, ...]:
@@ -737,13 +744,9 @@ def prepare(profile: Profile, options: ExportOptions) -> Prepared:
                 "(give --orientation, or compute with a trajectory that has qx,qy,qz,qw)",
             )
         frame = Rotation.from_quat(s.orientation).as_matrix()
-    full = (
-        target.full_damping
-        and frame is None
-        and (
-            options.format in FULL_DAMPING_FORMATS
-            or (options.format in BAG_FORMATS and options.layout in FULL_DAMPING_LAYOUTS)
-        )
+    full = target.full_damping and (
+        options.format in FULL_DAMPING_FORMATS
+        or (options.format in BAG_FORMATS and options.layout in FULL_DAMPING_LAYOUTS)
     )
     if options.robot_inertia is not None:
         # The arm's own inertia at each output sample: D follows the robot, not 1 kg.

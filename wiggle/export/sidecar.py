@@ -81,6 +81,11 @@ def build_sidecar(
         "units": units,
         "frame_id": o.frame_id,
         "base_frame": "ROS REP-103 (x forward, y left, z up)",
+        "stiffness_frame": o.stiffness_frame,
+        "stiffness_frame_note": "K and D (and damping_6x6, both blocks) in the base frame"
+        if o.stiffness_frame == "base"
+        else "K and D (and damping_6x6, both blocks) in the end-effector frame of each "
+        "sample's orientation: K_base = R K R^T, R the orientation's rotation matrix",
         "quaternion_order": "x, y, z, w",
         "matrix_order": "row-major",
         "time": {
