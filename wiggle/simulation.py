@@ -621,9 +621,9 @@ def _joint_path(arm: Arm, commands: Commands, source: Path) -> JointPath:
 def _hold_s(
     arm: Arm, gains: Gains, commands: Commands, path: JointPath, indices: list[int]
 ) -> float:
-    """A push's hold: the time every push at the probe times takes to reach its steady
+    """A push's hold: the time every push at the probe times takes to reach its final
     displacement (:meth:`wiggle.robot.modes.ClosedLoop.steady_after_s`, the arm linearised
-    there), so that the last tenth of the hold is the final displacement and the settling
+    there; 8 s at most, and for an unstable loop), so that the last tenth of the hold is the final displacement and the settling
     time is measured against it: the tool's turn on the rotational spring is slower than the
     translation (0.4 s time constant on the Panda at k_rot = 10 N m/rad), and a hold sized
     for the translation alone ended inside that tail (realised K 1 % high, settling short)."""
@@ -640,10 +640,8 @@ def _hold_s(
             wxyz(held.orientation[0]),
             stacked(k, d, gains.rotational_damping),
         )
-        directions = list(np.eye(3)) + list(np.linalg.eigh(k)[1].T)
-        hold = max(hold, *(loop.steady_after_s(u) for u in directions))
-    if not np.isfinite(hold):
-        return HOLD_MAX_S
+        directions = np.vstack([np.eye(3), np.linalg.eigh(k)[1].T])
+        hold = max(hold, loop.steady_after_s(directions, HOLD_MAX_S))
     return float(min(HOLD_MAX_S, max(HOLD_MIN_S, hold / (1.0 - STEADY_SHARE))))
 
 

@@ -24,7 +24,7 @@ def _hand_linearised(arm, q, k, d, gains: Gains, dt: float) -> np.ndarray:
     the engine's semi-implicit Euler tick: v⁺ = v + dt q̈, q⁺ = q + dt v⁺."""
     j, m = arm.jacobian(q), arm.mass_matrix(q)
     k6 = sl.block_diag(k, 0.5 * gains.rotational_stiffness_n_m_per_rad * np.eye(3))
-    d6 = sl.block_diag(d, gains.rotational_damping * np.eye(3))
+    d6 = d if d.shape == (6, 6) else sl.block_diag(d, gains.rotational_damping * np.eye(3))
     k_ns = gains.nullspace_stiffness_n_m_per_rad
     n = np.eye(7) - j.T @ np.linalg.solve(j @ j.T, j)
     mk = np.linalg.solve(m, j.T @ k6 @ j + k_ns * n)
@@ -35,13 +35,19 @@ def _hand_linearised(arm, q, k, d, gains: Gains, dt: float) -> np.ndarray:
 
 
 @pytest.mark.parametrize("rotated", [False, True])
-def test_the_engine_s_tick_is_the_law_linearised_by_hand(rotated):
+@pytest.mark.parametrize("full", [False, True])
+def test_the_engine_s_tick_is_the_law_linearised_by_hand(rotated, full):
     arm = load_arm("panda")
     position = np.array([0.45, 0.1, 0.35])
     q, _, _ = solve_pose(arm, position, np.diag([1.0, -1.0, -1.0]), arm.ready, 200)
     r = sl.expm(np.cross(np.eye(3), [0.3, -0.5, 0.2])) if rotated else np.eye(3)
     k = r @ np.diag([120.0, 450.0, 900.0]) @ r.T
     d = damping_double_diagonalisation(k, arm.translational_inertia(q), 1.0)
+    if full:  # a full D₆, deliberately not symmetric: every block lands where the law says
+        rng = np.random.default_rng(7)
+        d6 = np.zeros((6, 6))
+        d6[:3, :3], d6[3:, 3:] = d, Gains().rotational_damping * np.eye(3)
+        d = d6 + rng.uniform(-3.0, 3.0, (6, 6))
     # The equilibrium exactly: the pose the arm is at.
     from scipy.spatial.transform import Rotation
 
@@ -95,4 +101,44 @@ def test_a_mode_below_the_participation_share_is_not_counted():
 def test_friction_has_no_linearisation():
     arm = load_arm("panda", friction=True)
     with pytest.raises(ValueError, match="friction"):
-        linearise(arm, Gains(), arm.ready, np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros((3, 6)))
+        linearise(arm, Gains(), arm.ready, np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros((3, 15)))
+
+
+def _critical_step(omega: float, t: np.ndarray) -> np.ndarray:
+    """A critically damped unit-mass oscillator's step response per newton."""
+    return (1.0 - (1.0 + omega * t) * np.exp(-omega * t)) / omega**2
+
+
+def test_repeated_poles_of_critical_damping_read_as_one_mode():
+    # Exactly critical: each oscillator's two poles coincide (a defective eigenvalue).
+    omegas = np.array([4.0, 9.0, 15.0])
+    loop = _decoupled([1.0, 1.0, 1.0], omegas)
+    for i in range(3):
+        mode = loop.along(np.eye(3)[i])
+        assert mode.damping_ratio == pytest.approx(1.0, abs=1e-3)
+        assert mode.frequency_hz == pytest.approx(omegas[i] / (2 * np.pi), rel=1e-3)
+        assert 0.5 < mode.share < 2.0  # not the separate terms' 1e15
+    np.testing.assert_allclose(np.diag(loop.steady(np.eye(3))), 1.0 / omegas**2, rtol=1e-9)
+
+
+def test_the_time_to_the_final_displacement_is_the_step_response_s():
+    omegas = np.array([4.0, 9.0, 15.0])
+    loop = _decoupled([1.0, 1.0, 1.0], omegas)
+    t = np.arange(1, 8001) * 1e-3
+    for i in range(3):
+        y = _critical_step(omegas[i], t)
+        far = np.abs(y - 1.0 / omegas[i] ** 2) > 1e-3 / omegas[i] ** 2
+        expected = t[np.flatnonzero(far)[-1]]
+        assert loop.steady_after_s(np.eye(3)[i], 8.0) == pytest.approx(expected, abs=2e-3)
+    # The slowest of several directions; the horizon when it takes longer.
+    assert loop.steady_after_s(np.eye(3), 8.0) == pytest.approx(
+        loop.steady_after_s(np.eye(3)[0], 8.0)
+    )
+    assert loop.steady_after_s(np.eye(3), 0.5) == 0.5
+
+
+def test_an_unstable_loop_never_settles():
+    loop = _decoupled([-0.05, 0.5, 0.5], [5.0, 5.0, 5.0])
+    assert not loop.stable
+    assert loop.steady_after_s(np.eye(3), 8.0) == 8.0
+    assert loop.along(np.eye(3)[0]).damping_ratio == pytest.approx(-0.05, abs=1e-6)

@@ -96,9 +96,9 @@ def test_time_varying_profile_is_realised_while_it_plays(tmp_path):
     g = 300.0 + 500.0 * t / t[-1]  # 300 -> 800 N/m along x over 8 s
     k = np.array([np.diag([gi, 700.0, 900.0]) for gi in g])
     path = write_profile(tmp_path / "p.h5", t, k)
-    # Each push is held until the slowest mode it excites has decayed (3.5 s with the 1 kg
-    # default damping), and released as long: two probes 7.2 s apart.
-    r = simulate(path, SimulateOptions(friction="off", probe_at_s=(0.3, 7.5)))
+    # Each push is held until the slowest mode it excites has decayed (3.7 s with the 1 kg
+    # default damping), and released as long: two probes 7.6 s apart.
+    r = simulate(path, SimulateOptions(friction="off", probe_at_s=(0.3, 7.9)))
     for probe in r.frictionless.probes:
         assert np.all(np.isfinite(probe.playing_ratio))
         np.testing.assert_allclose(probe.playing_ratio, 1.0, atol=0.02)
@@ -374,3 +374,17 @@ def test_an_export_in_the_end_effector_frame_simulates_as_in_the_base_frame(tmp_
     np.testing.assert_allclose(b.commanded, a.commanded, atol=1e-9)
     np.testing.assert_allclose(b.mode_damping_ratio, a.mode_damping_ratio, atol=1e-6)
     np.testing.assert_allclose(b.frozen_ratio, 1.0, atol=0.02)
+
+
+@pytest.mark.parametrize("zeta", [0.4, 0.7])
+def test_the_full_damping_puts_every_mode_at_the_requested_ratio(tmp_path, zeta):
+    """Below critical, a mode's ζ is read from its complex poles (a real pole reads 1 however
+    over-damped): every mode a push excites sits at the requested ζ; a D₆ designed with
+    k_rot instead of the law's k_rot/2 would not."""
+    from wiggle.export.damping import DampingModel
+
+    k = rot_z(0.4) @ np.diag([150.0, 500.0, 900.0]) @ rot_z(0.4).T
+    path = constant(tmp_path / "p.h5", k)
+    options = SimulateOptions(**FROZEN, robot_inertia=True, damping=DampingModel(zeta))
+    probe = simulate(path, options).frictionless.probes[0]
+    np.testing.assert_allclose(probe.mode_damping_ratio, zeta, atol=0.01)

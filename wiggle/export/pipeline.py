@@ -750,7 +750,9 @@ def prepare(profile: Profile, options: ExportOptions) -> Prepared:
     )
     if options.robot_inertia is not None:
         # The arm's own inertia at each output sample: D follows the robot, not 1 kg.
-        six = options.robot_inertia(s.t, s.position, s.orientation)
+        six = np.asarray(options.robot_inertia(s.t, s.position, s.orientation), dtype=float)
+        if six.shape != (len(s.t), 6, 6):
+            raise ValueError(f"robot_inertia gave shape {six.shape}, not ({len(s.t)}, 6, 6)")
         model = replace(
             model,
             inertia_series=translational_inertia(six),

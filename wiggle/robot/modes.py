@@ -15,8 +15,9 @@ and each eigenvalue ``z`` of A gives a pole ``s = ln(z) / dt`` with natural freq
 ``|s|`` and damping ratio ``ζ = -Re(s) / |s|`` (1 for a real pole, as MATLAB's ``damp``
 reports it). A push along ``u`` excites mode i with the share ``|γ_i α_i / (1 - z_i)| /
 |y_ss|`` of the steady displacement (``γ = uᵀ C V``, ``α = V⁻¹ B u``): the step response's
-term in ``z_i^k``. Along each axis the figure is the least-damped mode carrying at least
-:data:`PARTICIPATION` of the response: what rings when that axis is pushed.
+term in ``z_i^k`` (poles within :data:`CLUSTER` of each other summed as one mode: critical
+damping repeats poles). Along each axis the figure is the least-damped mode carrying at
+least :data:`PARTICIPATION` of the response: what rings when that axis is pushed.
 
 Friction (MuJoCo's ``frictionloss``, a constraint) has no linearisation: frictionless only.
 Conventions: SI units; quaternions (w, x, y, z) as MuJoCo takes them.
@@ -33,9 +34,13 @@ from wiggle.robot.model import Arm
 
 #: A mode counts along an axis when its term carries this share of the steady displacement.
 PARTICIPATION = 0.1
-#: :meth:`ClosedLoop.steady_after_s`: a mode's term is gone below this share of the steady
-#: displacement (a twentieth of the 2 % settling band).
+#: :meth:`ClosedLoop.steady_after_s`: a push has reached its final displacement when it is
+#: within this share of it (a twentieth of the 2 % settling band).
 RESIDUE = 0.001
+#: Poles closer than this (relative) are one mode (:meth:`ClosedLoop.shares`).
+CLUSTER = 1e-3
+#: Points on the circle of each mode's spectral projector (:meth:`ClosedLoop.shares`).
+CONTOUR_POINTS = 64
 #: Central-difference steps: joint positions (rad), velocities (rad/s), the force (N).
 STEP_Q, STEP_DQ, STEP_F = 1e-7, 1e-6, 1e-3
 
@@ -78,38 +83,89 @@ class ClosedLoop:
     @property
     def damping_ratios(self) -> np.ndarray:
         """(14,) ζ of each pole."""
-        return -self.poles.real / np.abs(self.poles)
+        return -self.poles.real / np.maximum(np.abs(self.poles), 1e-300)
+
+    @property
+    def stable(self) -> bool:
+        """Whether every pole decays (``|z| < 1``)."""
+        return bool(np.max(np.abs(np.linalg.eigvals(self.a))) < 1.0)
+
+    def steady(self, directions: np.ndarray) -> np.ndarray:
+        """The final displacement (3, m) m per newton of pushes along ``directions`` (m, 3):
+        ``C (I - A)⁻¹ B u``, solved directly (not summed over modes)."""
+        u = _unit_columns(directions)
+        return self.c @ np.linalg.solve(np.eye(len(self.a)) - self.a, self.b @ u)
 
     def shares(self, direction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The poles (14,) 1/s and each one's share of a push along ``direction`` (14,)."""
-        u = np.asarray(direction, dtype=float) / np.linalg.norm(direction)
-        z, v = np.linalg.eig(self.a)
-        alpha = np.linalg.solve(v, self.b @ u)
-        gamma = (u @ self.c) @ v
-        terms = gamma * alpha / (1.0 - z)
-        steady = float(np.real(terms.sum()))
-        return np.log(z.astype(complex)) / self.dt, np.abs(terms) / abs(steady)
+        """The modes' poles (M,) 1/s and each one's share of a push along ``direction`` (M,).
 
-    def steady_after_s(self, direction: np.ndarray) -> float:
-        """How long a push along ``direction`` takes to reach its steady displacement, s:
-        the time after which every mode's term ``share · e^(Re(s) t)`` is below
-        :data:`RESIDUE` of it. (A nearly repeated pole, as critical damping makes, has two
-        large terms that cancel: their shares overstate it, so the time is an upper bound.)"""
-        poles, shares = self.shares(direction)
-        counted = shares > RESIDUE
-        if not counted.any():
-            return 0.0
-        return float(np.max(np.log(shares[counted] / RESIDUE) / -poles.real[counted]))
+        A mode is a cluster of eigenvalues ``z`` closer than :data:`CLUSTER` (relative, in
+        s): critical damping repeats poles, and a repeated pole has no eigenvector basis (the
+        response holds ``t e^(s t)``). So each mode's part of the step response comes from
+        its spectral projector ``P = (1/2πi) ∮ (zI - A)⁻¹ dz`` (a circle around it alone,
+        trapezoidal rule): ``x_k - x_ss = -A^k x_ss`` has the part ``-A^k P x_ss``, whose
+        size at the step, ``|uᵀ C P x_ss|``, over ``|uᵀ C x_ss|`` is the share."""
+        u = _unit_columns(direction)[:, 0]
+        z = np.linalg.eigvals(self.a).astype(complex)
+        poles = np.log(z) / self.dt
+        groups: list[list[int]] = []
+        for i in np.argsort(np.abs(poles)):
+            for g in groups:
+                if abs(poles[i] - poles[g[0]]) <= CLUSTER * max(abs(poles[g[0]]), 1e-9):
+                    g.append(int(i))
+                    break
+            else:
+                groups.append([int(i)])
+        x_ss = np.linalg.solve(np.eye(len(self.a)) - self.a, self.b @ u)
+        y_ss = float(u @ self.c @ x_ss)
+        n = len(self.a)
+        theta = 2.0 * np.pi * (np.arange(CONTOUR_POINTS) + 0.5) / CONTOUR_POINTS
+        share = np.empty(len(groups))
+        for j, g in enumerate(groups):
+            centre = z[g].mean()
+            others = np.delete(z, g)
+            gap = np.min(np.abs(others - centre)) if len(others) else 1.0
+            radius = max(0.5 * gap, 2.0 * float(np.max(np.abs(z[g] - centre))))
+            part = np.zeros(n, dtype=complex)
+            for w in radius * np.exp(1j * theta):
+                part += w * np.linalg.solve((centre + w) * np.eye(n) - self.a, x_ss)
+            share[j] = abs(u @ self.c @ (part / CONTOUR_POINTS)) / abs(y_ss)
+        return np.array([poles[g].mean() for g in groups]), share
+
+    def steady_after_s(self, directions: np.ndarray, horizon_s: float) -> float:
+        """When pushes along ``directions`` (m, 3) have reached their final displacement, s:
+        the last time any of them is farther than :data:`RESIDUE` of it (its norm), from the
+        linearised tick stepped on (the step responses themselves, so no modal sum can
+        mislead it). ``horizon_s`` when it takes longer, or the loop is unstable."""
+        if not self.stable:
+            return horizon_s
+        u = _unit_columns(directions)
+        final = self.steady(directions)
+        tol = RESIDUE * np.linalg.norm(final, axis=0)
+        b = self.b @ u
+        x = np.zeros_like(b)
+        last = 0
+        for k in range(1, round(horizon_s / self.dt) + 1):
+            x = self.a @ x + b
+            if np.any(np.linalg.norm(self.c @ x - final, axis=0) > tol):
+                last = k
+        return last * self.dt
 
     def along(self, direction: np.ndarray) -> AxisMode:
         """The least-damped mode carrying :data:`PARTICIPATION` of a push along ``direction``."""
         poles, share = self.shares(direction)
-        zeta = -poles.real / np.abs(poles)
+        zeta = -poles.real / np.maximum(np.abs(poles), 1e-300)
         counted = np.flatnonzero(share >= PARTICIPATION)
         if len(counted) == 0:  # no single mode dominates: the largest one
             counted = np.array([int(np.argmax(share))])
         i = counted[np.argmin(zeta[counted])]
         return AxisMode(float(zeta[i]), float(np.abs(poles[i]) / (2 * np.pi)), float(share[i]))
+
+
+def _unit_columns(directions: np.ndarray) -> np.ndarray:
+    """(3, m) unit columns from (m, 3) or (3,) directions."""
+    u = np.atleast_2d(np.asarray(directions, dtype=float)).T
+    return u / np.linalg.norm(u, axis=0)
 
 
 def linearise(

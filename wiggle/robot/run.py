@@ -43,7 +43,7 @@ class Commands:
         moves from (None: the first command, as if it held it already).
     damping6 : (N, 6, 6) the full D₆ (row-major, translation first; N s/m, N s/rad,
         N m s/m, N m s/rad) when the command carries one: it replaces ``diag(damping, d_rot
-        I)``; ``damping`` is then its translational block.
+        I)`` (``damping`` is then the export's 3x3 for other controllers, not executed).
     """
 
     t: np.ndarray
