@@ -204,11 +204,17 @@ class Result:
 
 @pytest.fixture(scope="session")
 def wiggle():
-    """Run the real ``wiggle`` console script: ``wiggle(*args, cwd=...) -> Result``."""
+    """Run the real ``wiggle`` console script: ``wiggle(*args, cwd=..., limit=...) -> Result``;
+    ``limit``: a file-size limit for the command, bytes (RLIMIT_FSIZE: a full disk)."""
     exe = wiggle_executable()
     env = dict(os.environ, COLUMNS="250", NO_COLOR="1", TERM="dumb")
 
-    def run(*args, cwd=None, timeout: float = 120) -> Result:
+    def run(*args, cwd=None, timeout: float = 120, limit: int | None = None) -> Result:
+        def set_limit() -> None:
+            import resource
+
+            resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
         proc = subprocess.run(
             [exe, *map(str, args)],
             capture_output=True,
@@ -216,6 +222,7 @@ def wiggle():
             cwd=cwd,
             env=env,
             timeout=timeout,
+            preexec_fn=set_limit if limit is not None else None,
         )
         return Result(proc.returncode, proc.stdout, proc.stderr)
 

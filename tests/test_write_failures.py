@@ -10,34 +10,14 @@ from __future__ import annotations
 
 import errno
 import os
-import resource
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 from conftest import assert_one_line_error, wiggle_session_csv
 
 from wiggle.files.output import os_error_line, output_name
-
-WIGGLE = str(Path(sys.executable).parent / "wiggle")
-ENV = dict(os.environ, COLUMNS="250", NO_COLOR="1", TERM="dumb")
-
-
-def run(*args: object, limit: int | None = None, timeout: float = 120):
-    def set_limit() -> None:
-        if limit is not None:
-            resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
-
-    return subprocess.run(
-        [WIGGLE, *map(str, args)],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        env=ENV,
-        preexec_fn=set_limit,
-    )
 
 
 @pytest.fixture(scope="module")
@@ -53,19 +33,19 @@ def names(d: Path) -> list[str]:
     return sorted(p.name for p in d.iterdir())
 
 
-def test_view_under_a_file_size_limit_fails_at_once(profile, tmp_path):
+def test_view_under_a_file_size_limit_fails_at_once(wiggle, profile, tmp_path):
     # Rerun's own file sink blocked forever here (and ignored Ctrl-C).
     pytest.importorskip("rerun")
-    res = run("view", profile, "-o", tmp_path / "v.rrd", limit=20_000, timeout=60)
+    res = wiggle("view", profile, "-o", tmp_path / "v.rrd", limit=20_000, timeout=60)
     line = assert_one_line_error(res, "v.rrd", "File too large")
     assert ".part" not in line
     assert names(tmp_path) == []
 
 
-def test_the_live_viewer_file_under_a_limit_is_one_line_and_the_session_is_kept(tmp_path):
+def test_the_live_viewer_file_under_a_limit_is_one_line_and_the_session_is_kept(wiggle, tmp_path):
     pytest.importorskip("rerun")
     # 250 kB: the 5 s session fits (about 200 kB), its viewer recording (about 330 kB) does not.
-    res = run(
+    res = wiggle(
         "record", "-o", tmp_path / "s.h5", "--fast", "--duration", "5", "--viewer",
         tmp_path / "live.rrd", limit=250_000, timeout=120,
     )  # fmt: skip
@@ -77,8 +57,10 @@ def test_the_live_viewer_file_under_a_limit_is_one_line_and_the_session_is_kept(
 
 
 @pytest.mark.parametrize("output", ["b2", "b1.bag"])
-def test_a_bag_under_a_file_size_limit_is_one_line(profile, tmp_path, output):
-    res = run("export", profile, "-o", tmp_path / output, "--orientation", "1,0,0,0", limit=40_000)
+def test_a_bag_under_a_file_size_limit_is_one_line(wiggle, profile, tmp_path, output):
+    res = wiggle(
+        "export", profile, "-o", tmp_path / output, "--orientation", "1,0,0,0", limit=40_000
+    )
     line = assert_one_line_error(res, output)
     assert ".part" not in line and "sqlite3" not in line and "OperationalError" not in line
     assert names(tmp_path) == []
@@ -88,8 +70,8 @@ def test_a_bag_under_a_file_size_limit_is_one_line(profile, tmp_path, output):
     ("start", "ros"),
     [("2038-01-20", "b2"), ("2106-02-08", "b2"), ("9999-01-01", "b2"), ("2107-01-01", "b.bag")],
 )
-def test_a_start_past_what_bag_stamps_hold_is_a_usage_error(profile, tmp_path, start, ros):
-    res = run("export", profile, "-o", tmp_path / ros, "--orientation", "1,0,0,0",
+def test_a_start_past_what_bag_stamps_hold_is_a_usage_error(wiggle, profile, tmp_path, start, ros):
+    res = wiggle("export", profile, "-o", tmp_path / ros, "--orientation", "1,0,0,0",
               "--start-time", start)  # fmt: skip
     lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
     assert res.returncode == 2 and len(lines) == 1, res.stderr
@@ -97,24 +79,24 @@ def test_a_start_past_what_bag_stamps_hold_is_a_usage_error(profile, tmp_path, s
     assert names(tmp_path) == []
 
 
-def test_a_bag_whose_end_passes_what_stamps_hold_names_the_profile(profile, tmp_path):
+def test_a_bag_whose_end_passes_what_stamps_hold_names_the_profile(wiggle, profile, tmp_path):
     # The start fits (2 s before the end of int32 seconds), the profile's 10 s do not.
-    res = run("export", profile, "-o", tmp_path / "b2", "--orientation", "1,0,0,0",
+    res = wiggle("export", profile, "-o", tmp_path / "b2", "--orientation", "1,0,0,0",
               "--start-time", "2038-01-19T03:14:05")  # fmt: skip
     assert_one_line_error(res, profile.name, "--start-time", "2038-01-19T03:14:07Z")
     assert names(tmp_path) == []
-    res = run("export", profile, "-o", tmp_path / "b2", "--orientation", "1,0,0,0",
+    res = wiggle("export", profile, "-o", tmp_path / "b2", "--orientation", "1,0,0,0",
               "--start-time", "2038-01-19T03:10:00")  # fmt: skip
     assert res.returncode == 0, res.stderr
 
 
 @pytest.mark.parametrize("value", ["1e-320", "1e-9"])
-def test_a_parameter_below_its_meaning_is_refused_before_recording(tmp_path, value):
+def test_a_parameter_below_its_meaning_is_refused_before_recording(wiggle, tmp_path, value):
     params = tmp_path / "p.toml"
     text = (Path(__file__).resolve().parent.parent / "profiles" / "default.toml").read_text()
     assert "max_deviation_m = 0.05 " in text
     params.write_text(text.replace("max_deviation_m = 0.05 ", f"max_deviation_m = {value} "))
-    res = run("record", "-o", tmp_path / "s.h5", "--fast", "--duration", "2", "--params", params)
+    res = wiggle("record", "-o", tmp_path / "s.h5", "--fast", "--duration", "2", "--params", params)
     assert_one_line_error(res, "p.toml", "haptic.max_deviation_m", "1e-06 m")
     assert names(tmp_path) == ["p.toml"]
 
@@ -139,7 +121,7 @@ def test_errors_name_the_output_not_its_temporary():
 
 
 @pytest.mark.skipif(shutil.which("chattr") is None or os.geteuid() != 0, reason="needs chattr")
-def test_a_directory_nobody_may_write_is_one_line_naming_the_output(profile, tmp_path):
+def test_a_directory_nobody_may_write_is_one_line_naming_the_output(wiggle, profile, tmp_path):
     # An immutable directory refuses even root (as a read-only one refuses a user).
     locked = tmp_path / "locked"
     locked.mkdir()
@@ -153,7 +135,7 @@ def test_a_directory_nobody_may_write_is_one_line_naming_the_output(profile, tmp
             ("edit", profile, "--trim", "1:5", "-o", locked / "e.h5"),
         ]
         for args in cases:
-            line = assert_one_line_error(run(*args))
+            line = assert_one_line_error(wiggle(*args))
             out = Path(args[args.index("-o") + 1])
             assert f"{out.name}:" in line and ".part" not in line and "errno" not in line, line
     finally:

@@ -38,7 +38,7 @@ from wiggle.errors import InputError
 from wiggle.export.bag_commands import is_bag, read_bag_commands
 from wiggle.export.command_filter import CommandFilter
 from wiggle.export.damping import DampingModel
-from wiggle.export.pipeline import ExportOptions, prepare_export
+from wiggle.export.pipeline import ExportOptions, from_frame, prepare_export
 from wiggle.export.targets import TARGETS, Target, get_target
 from wiggle.files.h5format import input_file, sniff_format
 from wiggle.files.output import check_output
@@ -489,12 +489,9 @@ def _to_base_frame(source: Path, arrays: dict[str, np.ndarray]) -> None:
     if "orientation" not in arrays:
         raise InputError(source, "is in the end-effector frame but holds no orientation")
     r = Rotation.from_quat(np.asarray(arrays["orientation"], dtype=float)).as_matrix()
-    for name in ("stiffness", "damping"):
-        arrays[name] = r @ arrays[name] @ np.swapaxes(r, 1, 2)
-    if "damping_6x6" in arrays:
-        r6 = np.zeros((len(r), 6, 6))
-        r6[:, :3, :3] = r6[:, 3:, 3:] = r
-        arrays["damping_6x6"] = r6 @ np.asarray(arrays["damping_6x6"]) @ np.swapaxes(r6, 1, 2)
+    for name in ("stiffness", "damping", "damping_6x6"):
+        if name in arrays:
+            arrays[name] = from_frame(np.asarray(arrays[name], dtype=float), r)
 
 
 def _bag_commands(source: Path, options: SimulateOptions) -> tuple[Commands, dict]:
@@ -623,22 +620,22 @@ def _hold_s(
 ) -> float:
     """A push's hold: the time every push at the probe times takes to reach its final
     displacement (:meth:`wiggle.robot.modes.ClosedLoop.steady_after_s`, the arm linearised
-    there; 8 s at most, and for an unstable loop), so that the last tenth of the hold is the final displacement and the settling
-    time is measured against it: the tool's turn on the rotational spring is slower than the
-    translation (0.4 s time constant on the Panda at k_rot = 10 N m/rad), and a hold sized
-    for the translation alone ended inside that tail (realised K 1 % high, settling short)."""
+    there; 8 s at most, and for an unstable loop), so that the last tenth of the hold is the
+    final displacement and the settling time is measured against it: the tool's turn on the
+    rotational spring is slower than the translation (0.4 s time constant on the Panda at
+    k_rot = 10 N m/rad), and a hold sized for the translation alone ended inside that tail
+    (realised K 1 % high, settling short)."""
     hold = 0.0
     for i in indices:
         held = commands.frozen_at(i)
         k = held.stiffness[0]
-        d = held.damping[0] if held.damping6 is None else held.damping6[0]
         loop = linearise(
             arm,
             gains,
             _path_q(path, commands, i),
             held.position[0],
             wxyz(held.orientation[0]),
-            stacked(k, d, gains.rotational_damping),
+            stacked(k, held.executed_damping[0], gains.rotational_damping),
         )
         directions = np.vstack([np.eye(3), np.linalg.eigh(k)[1].T])
         hold = max(hold, loop.steady_after_s(directions, HOLD_MAX_S))
@@ -794,11 +791,7 @@ def _frozen_probe(
             q_start,
             x_d,
             wxyz(held.orientation[0]),
-            stacked(
-                k_cmd,
-                held.damping[0] if held.damping6 is None else held.damping6[0],
-                gains.rotational_damping,
-            ),
+            stacked(k_cmd, held.executed_damping[0], gains.rotational_damping),
         )
         for a in range(3):
             mode = loop.along(v[:, a])

@@ -75,7 +75,7 @@ def _decoupled(zetas, omegas, dt=1e-3) -> ClosedLoop:
     big = sl.expm(np.block([[a_c, b_c], [np.zeros((n, 3 * n))]]) * dt)
     a, b = big[: 2 * n, : 2 * n], big[: 2 * n, 2 * n :]
     c = np.hstack([np.eye(n), np.zeros((n, n))])
-    return ClosedLoop(a, b, c, np.log(np.linalg.eigvals(a).astype(complex)) / dt, dt)
+    return ClosedLoop(a, b, c, dt)
 
 
 def test_a_push_reads_the_mode_it_excites():

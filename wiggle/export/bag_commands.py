@@ -187,13 +187,12 @@ def _decode(
     if frame == "ee":  # written in the end-effector frame: back to the base, R A Rᵀ
         from scipy.spatial.transform import Rotation
 
+        from wiggle.export.pipeline import from_frame
+
         r = Rotation.from_quat(orientation).as_matrix()
-        k = r @ k @ np.swapaxes(r, 1, 2)
-        d = r @ d @ np.swapaxes(r, 1, 2)
+        k, d = from_frame(k, r), from_frame(d, r)
         if damping6 is not None:
-            r6 = np.zeros((n, 6, 6))
-            r6[:, :3, :3] = r6[:, 3:, 3:] = r
-            damping6 = r6 @ damping6 @ np.swapaxes(r6, 1, 2)
+            damping6 = from_frame(damping6, r)
     if np.any(np.diff(stamps) <= 0):
         raise InputError(path, "message times are not strictly increasing", f"topic {topics[0]}")
     return BagCommands(

@@ -476,15 +476,8 @@ class Prepared:
     damping6: np.ndarray | None = None
 
     def in_stiffness_frame(self, a: np.ndarray) -> np.ndarray:
-        """(N, 3, 3) base-frame matrices as written: in the stiffness frame; (N, 6, 6) ones
-        (translation first) with the frame's rotation on both blocks."""
-        if self.frame is None:
-            return a
-        if a.shape[-1] == 6:
-            r6 = np.zeros((len(a), 6, 6))
-            r6[:, :3, :3] = r6[:, 3:, 3:] = self.frame
-            return symmetrise(np.swapaxes(r6, 1, 2) @ a @ r6)
-        return to_frame(a, self.frame)
+        """(N, 3, 3) or (N, 6, 6) base-frame matrices as written: in the stiffness frame."""
+        return a if self.frame is None else to_frame(a, self.frame)
 
     @property
     def near_equal_spans(self) -> tuple[Span, ...]:
@@ -903,13 +896,25 @@ def prepare(profile: Profile, options: ExportOptions) -> Prepared:
 
 
 def to_frame(a: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """``Rᵀ A R``: (N, 3, 3) base-frame matrices in the frames whose axes are R's columns."""
+    """``Rᵀ A R``: (N, 3, 3) base-frame matrices in the frames whose axes are R's (N, 3, 3)
+    columns; (N, 6, 6) ones (translation first) with R on both blocks."""
+    r = _acting_on(a, r)
     return symmetrise(np.einsum("nji,njk,nkl->nil", r, a, r))
 
 
 def from_frame(a: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """``R A Rᵀ``: back to the base frame."""
+    """``R A Rᵀ``: back to the base frame (as :func:`to_frame`, 3x3 or 6x6)."""
+    r = _acting_on(a, r)
     return symmetrise(np.einsum("nij,njk,nlk->nil", r, a, r))
+
+
+def _acting_on(a: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """R, or ``diag(R, R)`` (N, 6, 6) for 6x6 matrices."""
+    if a.shape[-1] != 6:
+        return r
+    r6 = np.zeros((len(r), 6, 6))
+    r6[:, :3, :3] = r6[:, 3:, 3:] = r
+    return r6
 
 
 def _share(full: np.ndarray, kept: np.ndarray) -> np.ndarray:

@@ -70,20 +70,13 @@ class ClosedLoop:
     a : (14, 14) state transition per tick; state (q, q̇) of the arm's joints (rad, rad/s).
     b : (14, 3) the state's response per tick to a force at the tool point, per N.
     c : (3, 14) the tool point's displacement per state, m.
-    poles : (14,) continuous-time poles ``ln(z) / dt``, 1/s.
     dt : the tick, s.
     """
 
     a: np.ndarray
     b: np.ndarray
     c: np.ndarray
-    poles: np.ndarray
     dt: float
-
-    @property
-    def damping_ratios(self) -> np.ndarray:
-        """(14,) ζ of each pole."""
-        return -self.poles.real / np.maximum(np.abs(self.poles), 1e-300)
 
     @property
     def stable(self) -> bool:
@@ -224,6 +217,4 @@ def linearise(
     mujoco.mj_resetData(m, d)
     d.qpos[arm.qpos] = q_eq
     mujoco.mj_forward(m, d)
-    dt = arm.timestep_s
-    poles = np.log(np.linalg.eigvals(a).astype(complex)) / dt
-    return ClosedLoop(a, b, c, poles, dt)
+    return ClosedLoop(a, b, c, arm.timestep_s)

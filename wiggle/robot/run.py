@@ -60,6 +60,12 @@ class Commands:
         return len(self.t)
 
     @property
+    def executed_damping(self) -> np.ndarray:
+        """What the controller executes: ``damping6`` (N, 6, 6) when given, else ``damping``
+        (N, 3, 3) beside its fixed rotational block (:func:`~wiggle.robot.controller.stacked`)."""
+        return self.damping if self.damping6 is None else self.damping6
+
+    @property
     def duration_s(self) -> float:
         return float(self.t[-1] - self.t[0]) + 1.0 / self.rate_hz
 
@@ -155,11 +161,7 @@ def execute(
     ticks = round(duration_s / dt)
     quat = wxyz(np.asarray(commands.orientation, dtype=float))
     d_rot = gains.rotational_damping
-    kd = stacked(
-        commands.stiffness,
-        commands.damping if commands.damping6 is None else commands.damping6,
-        d_rot,
-    )
+    kd = stacked(commands.stiffness, commands.executed_damping, d_rot)
     position = np.ascontiguousarray(commands.position, dtype=float)
     n, rate, a = len(commands), commands.rate_hz, commands.filter_step
     # The executed values start where the controller starts (its own state, else the first
