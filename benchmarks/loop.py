@@ -56,7 +56,9 @@ def record(source, params: Params, seconds: float, tmp: Path, viewer: bool = Fal
     if viewer:
         from wiggle.viewer.live import LiveViewer
 
-        live = LiveViewer(str(out.with_suffix(".rrd")), None, None, np.zeros(3), 0.7)
+        live = LiveViewer.for_recording(
+            str(out.with_suffix(".rrd")), None, None, np.zeros(3), params
+        )
     recorder = Recorder(source, params, out, options=RecordOptions(duration_s=seconds))
     summary = recorder.run(on_frame=None if live is None else live.offer)
     if live is not None:

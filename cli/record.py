@@ -139,8 +139,11 @@ def run_record(
         p = load_params(params)
         if source.startswith("openhaptics") and not p.frame_explicit:
             p = p.with_device_frame("touch")
-            warn(
-                "--source openhaptics: using the 'touch' device frame (x_d -> -y, y_d -> z, z_d -> -x); set [device] frame to change it"
+            err.print(
+                "--source openhaptics: device frame 'touch' (x_d -> -y, y_d -> z, z_d -> -x: "
+                "the stylus moved right, up, toward you moves the marker right, up and toward "
+                "you on the screen); set [device] frame to change it",
+                highlight=False,
             )
         refs = load_reference_set(references) if references is not None else None
         if refs is not None:
@@ -177,7 +180,7 @@ def run_record(
         if viewer is not None:
             try:
                 live_viewer = open_viewer(
-                    viewer, recorder.trajectory, recorder.ee_m, p, force, robot
+                    viewer, recorder.trajectory, recorder.ee_m, p, force, robot, refs is not None
                 )
             except BaseException:
                 dev.stop()
@@ -217,29 +220,27 @@ def run_record(
 
 
 def open_viewer(
-    sink: str, traj: object, ee_m: object, p: object, force: bool, robot: str | None = None
+    sink: str,
+    traj: object,
+    ee_m: object,
+    p: object,
+    force: bool,
+    robot: str | None = None,
+    trials: bool = False,
 ) -> object:
     """The live viewer for ``--viewer``: one error line without the viewer extra."""
-    import numpy as np
-
     from wiggle.viewer.live import LiveViewer
-    from wiggle.viewer.scene import force_scale, workspace_geometry
 
-    t_knots = getattr(traj, "t", None)
-    path = getattr(traj, "position", None)
-    points = np.asarray(path if path is not None else [ee_m], dtype=float)
-    reach = float(np.sqrt(2.0) * p.method.sigma_max_m)  # type: ignore[attr-defined]
-    view = workspace_geometry(points, p.device.rotation, p.device.scale)  # type: ignore[attr-defined]
-    return LiveViewer(
+    return LiveViewer.for_recording(
         sink,
-        t_knots,
-        path,
-        view,
-        reach,
-        force_scale(p.haptic.force_max_n, view.half_extent_m),  # type: ignore[attr-defined]
+        getattr(traj, "t", None),
+        getattr(traj, "position", None),
+        ee_m,  # type: ignore[arg-type]
+        p,
         force=force,
         on_url=lambda url: out.print(f"web viewer: {url}", highlight=False, soft_wrap=True),
         robot=robot,
+        trials=trials,
     )
 
 

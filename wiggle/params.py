@@ -18,7 +18,7 @@ A parameter file has three tables; every key carries its unit in its name::
     force_ramp_s = 0.5            # the force ramps in and out (start, recovery, stop) over this
 
     [device]
-    frame = "identity"            # device-to-base rotation: "identity", "touch" or [qx, qy, qz, qw]
+    frame = "auto"                # device-to-base rotation: "auto", "identity", "touch" or [qx, qy, qz, qw]
     scale = "auto"                # s, marker metres per device metre; "auto" = sqrt(2) sigma_max / x_hd
 
 Every value is validated when built (:meth:`Params.from_dict`); a bad key or value raises
@@ -122,7 +122,8 @@ class Params:
     haptic: HapticParams = field(default_factory=HapticParams)
     device: DeviceParams = field(default_factory=DeviceParams)
     origin: str = "built-in defaults"
-    #: Whether the source named ``[device] frame`` (else the default ``identity`` was taken).
+    #: Whether the source named ``[device] frame`` (else ``"auto"``: identity until a source
+    #: with a frame of its own resolves it, as ``--source openhaptics`` does to ``touch``).
     frame_explicit: bool = field(default=False, compare=False)
 
     def to_dict(self) -> dict[str, Any]:
@@ -220,12 +221,12 @@ def _build(data: dict[str, Any], origin: str, path: Path | None) -> Params:
             "key method.window_s",
         )
 
-    frame: str | tuple[float, float, float, float] = device_raw.get("frame", "identity")
+    frame: str | tuple[float, float, float, float] = device_raw.get("frame", "auto")
     if isinstance(frame, str):
-        if frame not in ("identity", "touch"):
+        if frame not in ("auto", "identity", "touch"):
             raise InputError(
                 path,
-                f'must be "identity", "touch" or [qx, qy, qz, qw], got {frame!r}',
+                f'must be "auto", "identity", "touch" or [qx, qy, qz, qw], got {frame!r}',
                 "key device.frame",
             )
     else:
@@ -253,9 +254,12 @@ def _build(data: dict[str, Any], origin: str, path: Path | None) -> Params:
             ),
             "key device.scale",
         )
-    return Params(
-        m, h, DeviceParams(frame, float(scale)), origin, frame_explicit="frame" in device_raw
-    )
+    # "auto": the source's own frame, resolved where the source is known (a Touch's own
+    # axes take "touch"; every other source gives base-aligned deviations: identity).
+    explicit = device_raw.get("frame", "auto") != "auto"
+    if frame == "auto":
+        frame = "identity"
+    return Params(m, h, DeviceParams(frame, float(scale)), origin, frame_explicit=explicit)
 
 
 def _finite(value: int | float) -> bool:

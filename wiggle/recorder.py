@@ -44,6 +44,10 @@ from wiggle.refine import (
 )
 from wiggle.study.metrics import orientation_accuracy, orientation_error, size_accuracy
 from wiggle.study.references import ReferenceSet
+from wiggle.viewer.screen import Press, ScreenFrame
+
+#: What the loop hands a viewer on every tick (:class:`wiggle.viewer.screen.ScreenFrame`).
+LoopFrame = ScreenFrame
 
 
 @dataclass(frozen=True)
@@ -119,44 +123,6 @@ class LiveStatus:
     loop_rate_hz: float
     jitter_ms: float
     device_warnings: int = 0
-
-
-@dataclass(frozen=True)
-class LoopFrame:
-    """One tick as an observer (the viewer) sees it. Base frame, SI units.
-
-    Attributes
-    ----------
-    t : loop time, s.
-    ee, marker : (3,) end-effector and virtual marker, m.
-    axes : (3,) compliance semi-axes, m, descending; frame : (3, 3) principal frame.
-    gains : (3,) principal stiffnesses, N/m, in the order of ``axes``.
-    stiffness_diag : (3,) diagonal of K, N/m.
-    force_base : (3,) the force felt on the device, in the base frame, N.
-    valid : the window is full.
-    trial, trials_total : as in :class:`LiveStatus`.
-    reference_axes, reference_frame : the presented reference, or None.
-    size_accuracy, orientation_accuracy : live accuracies, %, or None.
-    event : what happened on this tick, one line per event (``"trial 2 start: ref-id"``,
-        ``"trial 1 done: size 92.1 %, orientation 97.0 % (live)"``), else None.
-    """
-
-    t: float
-    ee: np.ndarray
-    marker: np.ndarray
-    axes: np.ndarray
-    frame: np.ndarray
-    gains: np.ndarray
-    stiffness_diag: np.ndarray
-    force_base: np.ndarray
-    valid: bool
-    trial: int
-    trials_total: int
-    reference_axes: np.ndarray | None
-    reference_frame: np.ndarray | None
-    size_accuracy: float | None
-    orientation_accuracy: float | None
-    event: str | None = None
 
 
 @dataclass(frozen=True)
@@ -478,15 +444,12 @@ class Recorder:
                     buf.confirmed = buf.n
 
                 ref = refs[trial] if refs and trial < len(refs) else None
-                s_acc = o_acc = None
+                s_acc = o_acc = o_err = None
                 if ref is not None and live_k.valid:
                     ref_axes = np.asarray(ref.axes)
                     s_acc = float(size_accuracy(ref_axes, live_k.axes))
-                    o_acc = float(
-                        orientation_accuracy(
-                            orientation_error(ref_axes, ref.frame, live_k.axes, live_k.frame)
-                        )
-                    )
+                    o_err = float(orientation_error(ref_axes, ref.frame, live_k.axes, live_k.frame))
+                    o_acc = float(orientation_accuracy(o_err))
                 self.source.observe(
                     OperatorView(
                         t=t,
@@ -502,16 +465,23 @@ class Recorder:
                 )
                 pressed = bool(sample.buttons & BUTTON_DONE)
                 event = None
+                press = None
                 if k == 0 and refs:
                     event = f"trial 1 start: {refs[0].id}"
-                if pressed and not prev_pressed and refs:
-                    writer.add_event(t, "trial_end", trial, refs[trial].id)
-                    # One line per event, the numbers first (a narrow log keeps them).
-                    event = f"trial {trial + 1} done" + (
-                        f": size {s_acc:.1f} %, orientation {o_acc:.1f} % (live)"
-                        if s_acc is not None and o_acc is not None
-                        else ""
+                if pressed and not prev_pressed and refs and ref is not None:
+                    writer.add_event(t, "trial_end", trial, ref.id)
+                    press = Press(
+                        trial,
+                        ref.id,
+                        live_k.axes,
+                        live_k.frame,
+                        np.asarray(ref.axes),
+                        ref.frame,
+                        s_acc,
+                        o_acc,
+                        None if o_err is None else math.degrees(o_err),
                     )
+                    event = press.text()
                     trials_completed += 1
                     trial += 1
                     if trial < len(refs):
@@ -519,8 +489,11 @@ class Recorder:
                         event += f"\ntrial {trial + 1} start: {refs[trial].id}"
                 prev_pressed = pressed
                 if on_frame is not None:
+                    # After a press the screen shows the next trial (its reference, no
+                    # accuracy yet) beside the press.
+                    shown = refs[trial] if refs and trial < len(refs) else None
                     on_frame(
-                        LoopFrame(
+                        ScreenFrame(
                             t=t,
                             ee=ee,
                             marker=marker,
@@ -528,15 +501,20 @@ class Recorder:
                             frame=live_k.frame,
                             gains=live_k.gains,
                             stiffness_diag=np.diagonal(stiff).copy(),
-                            force_base=rotation @ force,
+                            force_base=rotation @ applied,
                             valid=bool(live_k.valid),
                             trial=trial,
                             trials_total=len(refs),
-                            reference_axes=None if ref is None else np.asarray(ref.axes),
-                            reference_frame=None if ref is None else ref.frame,
-                            size_accuracy=s_acc,
-                            orientation_accuracy=o_acc,
+                            reference_id=None if shown is None else shown.id,
+                            reference_axes=None if shown is None else np.asarray(shown.axes),
+                            reference_frame=None if shown is None else shown.frame,
+                            size_accuracy=s_acc if press is None else None,
+                            orientation_accuracy=o_acc if press is None else None,
                             event=event,
+                            press=press,
+                            ee_orientation=None
+                            if buf.ee_orientation is None
+                            else buf.ee_orientation[i].copy(),
                         )
                     )
 

@@ -599,8 +599,10 @@ def test_exit_without_stop_releases_the_device(libhd):
     assert res.stdout.strip() == "released"
 
 
-def test_wiggle_record_with_the_openhaptics_source(libhd, tmp_path):
-    """The whole recorder on the compiled stub: the CLI, the touch frame, the session."""
+@pytest.mark.parametrize("preset", [None, "study-icar2021"])
+def test_wiggle_record_with_the_openhaptics_source(libhd, tmp_path, preset):
+    """The whole recorder on the compiled stub: the CLI, the touch frame (also with the
+    shipped study preset, whose "auto" frame is the Touch's own), the session."""
     import os
     import subprocess
     import sys
@@ -619,6 +621,7 @@ def test_wiggle_record_with_the_openhaptics_source(libhd, tmp_path):
             "openhaptics",
             "--duration",
             "0.5",
+            *(("--params", preset) if preset else ()),
         ],
         capture_output=True,
         text=True,

@@ -80,6 +80,15 @@ def test_quaternion_frame_and_touch(tmp_path):
     np.testing.assert_array_equal(r @ [1, 0, 0], [0, -1, 0])  # x_d -> -y
     np.testing.assert_array_equal(r @ [0, 1, 0], [0, 0, 1])  # y_d -> z
     np.testing.assert_array_equal(r @ [0, 0, 1], [-1, 0, 0])  # z_d -> -x
+    # "auto" (the presets'): identity until a source with a frame of its own resolves it;
+    # a frame named is explicit, and the shipped presets name none
+    f.write_text('[device]\nframe = "auto"\n')
+    auto = load_params(f)
+    assert auto.device.frame == "identity" and not auto.frame_explicit
+    f.write_text('[device]\nframe = "identity"\n')
+    assert load_params(f).frame_explicit
+    for preset in ("default", "study-icar2021"):
+        assert not load_params(preset).frame_explicit, preset
 
 
 def test_partial_file_keeps_other_defaults(tmp_path):

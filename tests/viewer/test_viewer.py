@@ -139,8 +139,55 @@ def test_live_ellipsoids_equal_the_computed_profile(recorded):
             ellipsoid(axes, q), ellipsoid(prof.axes[i], prof.rotation[i]), atol=1e-6
         )
         np.testing.assert_allclose(center, prof.position[i], atol=1e-6)
-    k1 = read_rrd(recorded / "live.rrd")["/plots/principal/k1"]
+    k1 = [r for r in read_rrd(recorded / "live.rrd")["/plots/principal/k1"] if r[0] is not None]
     assert len(k1) == len(prof.t)  # the time series at the loop rate
+
+
+def test_a_replay_shows_what_the_live_screen_showed(recorded, tmp_path):
+    """``wiggle view`` of the session draws, entity by entity, at the same times, what the
+    live view drew while it was recorded: the ellipsoid, marker, force, reference, the
+    press ellipsoids and their hold, the status and the trial log (the replay adds one line:
+    the trial the recording ended in). Only the cue sizes differ: the live view is fitted to
+    the whole trajectory (30 s here), a replay to the part that was recorded (25 s)."""
+    replay = tmp_path / "r.rrd"
+    res = subprocess.run(
+        [WIGGLE, "view", recorded / "s.h5", "-o", replay], capture_output=True, text=True
+    )
+    assert res.returncode == 0, res.stderr
+    live, again = read_rrd(recorded / "live.rrd"), read_rrd(replay)
+    for entity in (
+        "/world/commanded",
+        "/world/marker",
+        "/world/force",
+        "/world/reference",
+        "/world/press/commanded",
+        "/world/press/reference",
+        "/world/press",
+        "/status",
+        "/plots/accuracy/size",
+        "/plots/force",
+    ):
+        a, b = live[entity], again[entity]
+        assert [w for w, _ in a] == pytest.approx([w for w, _ in b], abs=1e-9), entity
+        for (_, ra), (_, rb) in zip(a, b, strict=True):
+            for column in set(ra) - {"rerun.controls.RowId"}:
+                x, y = ra[column], rb[column]
+                if "radii" in column:
+                    continue  # cue sizes: live fits the whole trajectory, a replay what was recorded
+                if column == "Arrows3D:vectors":  # the same force, drawn to each one's scale
+                    x, y = (np.array(v) / np.linalg.norm(v) for v in (x, y))
+                if column == "Ellipsoids3D:quaternions":  # a frame's signs may differ
+                    half = "Ellipsoids3D:half_sizes"
+                    x, y = ellipsoid(ra[half][0], x[0]), ellipsoid(rb[half][0], y[0])
+                if isinstance(x, np.ndarray) or (
+                    isinstance(x, list) and x and isinstance(x[0], (float, list))
+                ):
+                    np.testing.assert_allclose(np.array(x, dtype=float), y, atol=2e-5)
+                else:
+                    assert x == y, (entity, column)
+    log = lambda rows: [" ".join(r["TextLog:text"]) for _, r in rows["/events"]]  # noqa: E731
+    assert log(again)[:-1] == log(live) and "unfinished" in log(again)[-1]
+    assert sum("done: size" in line for line in log(live)) >= 2
 
 
 def test_marker_colour_near_and_far(recorded):
@@ -221,19 +268,17 @@ def test_view_a_profile(recorded, tmp_path):
         np.testing.assert_allclose(row["Ellipsoids3D:half_sizes"][0], prof.axes[i], rtol=1e-6)
     texts = [" ".join(r["TextLog:text"]) for _, r in rows["/events"]]
     assert sum(" done: size " in x for x in texts) == len(prof.trials)
-    # no reference outlives its trial: the live one is cleared at the press, the press
-    # ellipsoids 2 s later or when the next trial starts
-    cleared = [w for w, r in rows["/world/reference"] if "Clear:is_recursive" in r]
-    np.testing.assert_allclose(cleared, [tr.t_end for tr in prof.trials], atol=1e-9)
+    # no reference outlives its trial: at each press the next trial's reference replaces it
+    # (the demo starts the next trial at the press), or it is cleared after the last; the
+    # press ellipsoids stay PRESS_HOLD_S = 2 s, whenever the next trial starts
+    changed = {round(w, 9) for w, _ in rows["/world/reference"] if w is not None}
+    for tr in prof.trials:
+        assert round(tr.t_end, 9) in changed
     press_cleared = [w for w, r in rows["/world/press"] if "Clear:is_recursive" in r]
-    starts = [tr.t_start for tr in prof.trials[1:]] + [np.inf]
-    np.testing.assert_allclose(
-        press_cleared,
-        [min(tr.t_end + 2.0, nxt) for tr, nxt in zip(prof.trials, starts, strict=True)],
-        atol=1e-9,
-    )
+    ends = [tr.t_end + 2.0 for tr in prof.trials if tr.t_end + 2.0 <= prof.t[-1]]
+    np.testing.assert_allclose(press_cleared, ends, atol=1e-9)
     # the accuracy plot and the status are filled: the live accuracies inside each trial
-    size = [(w, r) for w, r in rows["/plots/accuracy/size"]]
+    size = [(w, r) for w, r in rows["/plots/accuracy/size"] if w is not None]
     assert size and all(
         any(tr.t_start - 1e-9 <= w <= tr.t_end + 1e-9 for tr in prof.trials) for w, _ in size
     )
@@ -334,7 +379,7 @@ def test_view_with_the_robot_draws_the_arm_on_the_pose(tmp_path):
     )
 
 
-def write_profile_file(path, t, position):
+def write_profile_file(path, t, position, quaternion=(0.0, 0.0, 0.0, 1.0)):
     from wiggle.files.profile import ProfileInfo, ProfileWriter
     from wiggle.params import Params
 
@@ -350,7 +395,7 @@ def write_profile_file(path, t, position):
         position=position,
         stiffness=k,
         axes=np.tile([0.3, 0.2, 0.1], (n, 1)),
-        rotation=np.tile([0.0, 0.0, 0.0, 1.0], (n, 1)),
+        rotation=np.tile(quaternion, (n, 1)),
         valid=np.ones(n, dtype=bool),
         haptic_stiffness=k / 100.0,
     )
@@ -396,6 +441,9 @@ def test_record_viewer_with_the_robot(tmp_path):
         if r[0] is not None
     }
     assert len(links) >= 30
+    # a free demonstration: the accuracy view says why it has nothing to show
+    (note,) = [r for _, r in rows["/notes/accuracy"]]
+    assert "free demonstration" in " ".join(note["TextDocument:text"])
     for when, cols in links[:: max(1, len(links) // 4)]:
         ee = ees[round(when, 6)]
         starts, lengths = (

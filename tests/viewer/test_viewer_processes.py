@@ -112,7 +112,9 @@ def test_an_aborted_recording_leaves_no_web_server():
     from wiggle.viewer.scene import ViewGeometry
 
     before = rerun_processes()
-    viewer = LiveViewer("web", None, None, ViewGeometry(np.zeros(3), 1.0), 0.5)
+    viewer = LiveViewer(
+        "web", None, None, ViewGeometry(np.zeros(3), np.ones(3), -np.eye(3)[0]), 0.5
+    )
     assert rerun_processes() - before  # serving
     viewer.abort()
     deadline = time.monotonic() + 10

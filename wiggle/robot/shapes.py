@@ -67,3 +67,15 @@ def arm_shapes(arm: Arm, q: np.ndarray) -> ArmShapes:
         box_half_size=m.geom_size[boxes].copy(),
         box_quat=Rotation.from_matrix(b_mat).as_quat() if len(boxes) else np.empty((0, 4)),
     )
+
+
+def shape_points(shapes: ArmShapes) -> np.ndarray:
+    """(P, 3) m: both ends of every capsule and every box's centre, what a view fitted to
+    the arm must show."""
+    axis = (
+        Rotation.from_quat(shapes.capsule_quat).as_matrix()[:, :, 2]
+        if len(shapes.capsule_quat)
+        else np.empty((0, 3))
+    )
+    ends = shapes.capsule_start + shapes.capsule_length[:, None] * axis
+    return np.vstack([shapes.capsule_start, ends, shapes.box_center, np.zeros((1, 3))])

@@ -40,13 +40,14 @@ from wiggle.files.output import check_output, temporary_beside
 from wiggle.viewer import ViewerUnavailable, require_rerun, scene
 from wiggle.viewer.process import RerunProcess, flush, serve_web, spawn_native
 from wiggle.viewer.rrd_file import RrdFile
+from wiggle.viewer.screen import RATE_3D_HZ, ScreenConfig, ScreenWriter
 
-#: 3D entities are sent at most this often per second of loop time, Hz.
-RATE_3D_HZ = 30.0
 #: Frames kept waiting for the sender at most (then the oldest are dropped).
 MAX_PENDING = 20_000
-#: How much of the trajectory ahead is drawn, s.
-AHEAD_S = 3.0
+#: The accuracy plot's note in a free demonstration.
+NO_TRIALS_NOTE = (
+    "A free demonstration: no reference set, so no accuracy (record with --references)."
+)
 #: How long the viewer process may take to start, s.
 START_TIMEOUT_S = 60.0
 
@@ -63,6 +64,7 @@ class ViewerConfig:
     view: scene.ViewGeometry
     force_scale_m_per_n: float
     robot: str | None = None
+    trials: bool = False
 
 
 class LiveViewer:
@@ -79,7 +81,9 @@ class LiveViewer:
     force : overwrite an existing ``.rrd``.
     on_url : called with the web viewer's URL (``"web"`` only).
     robot : an MJCF file or a shipped robot (``panda``): the arm drawn with its tool on the
-        end-effector (flange down), posed in the viewer process, off the loop.
+        end-effector (the trajectory's orientation, else flange down), posed in the viewer
+        process, off the loop.
+    trials : the recording presents references (the accuracy plot has something to show).
 
     Raises
     ------
@@ -100,6 +104,7 @@ class LiveViewer:
         force: bool = False,
         on_url: Callable[[str], None] | None = None,
         robot: str | None = None,
+        trials: bool = False,
     ) -> None:
         require_rerun()  # fail here, in one line, not in the child
         if robot is not None:
@@ -123,6 +128,7 @@ class LiveViewer:
             view,
             force_scale_m_per_n,
             robot,
+            trials,
         )
         ctx = multiprocessing.get_context("spawn")  # no fork of a process with threads
         self._conn, child = ctx.Pipe()
@@ -153,6 +159,48 @@ class LiveViewer:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._send, name="wiggle-viewer-feed", daemon=True)
         self._thread.start()
+
+    @classmethod
+    def for_recording(
+        cls,
+        sink: str,
+        trajectory_t: np.ndarray | None,
+        trajectory: np.ndarray | None,
+        ee_m: np.ndarray,
+        params: Any,
+        force: bool = False,
+        on_url: Callable[[str], None] | None = None,
+        robot: str | None = None,
+        trials: bool = False,
+    ) -> LiveViewer:
+        """The viewer of a recording with ``params`` (:class:`wiggle.params.Params`): the
+        views fitted to the trajectory (or the fixed end-effector ``ee_m``), the marker's
+        reach around it and the arm where drawn; the marker red at that reach,
+        ``sqrt(2) sigma_max`` (a sinusoid's amplitude for the largest standard deviation);
+        the device's largest force :data:`scene.FORCE_SHARE` of the views' half extent
+        long."""
+        points = np.asarray(trajectory if trajectory is not None else [ee_m], dtype=float)
+        extra = None
+        if robot is not None:
+            from wiggle.robot.model import load_arm
+            from wiggle.robot.shapes import arm_shapes, shape_points
+
+            arm = load_arm(robot)
+            extra = shape_points(arm_shapes(arm, arm.ready))
+        reach = float(np.sqrt(2.0) * params.method.sigma_max_m)
+        view = scene.fit_geometry(points, params.device.rotation, reach, extra)
+        return cls(
+            sink,
+            trajectory_t,
+            trajectory,
+            view,
+            reach,
+            view.force_scale(params.haptic.force_max_n),
+            force=force,
+            on_url=on_url,
+            robot=robot,
+            trials=trials,
+        )
 
     def offer(self, frame: Any) -> None:
         """Queue one tick's frame (called from the loop; never blocks)."""
@@ -275,7 +323,8 @@ def _serve(conn: Any, config: ViewerConfig) -> None:
 
 
 class _SceneWriter:
-    """The Rerun side, in the viewer process."""
+    """The Rerun side, in the viewer process: the sink, the static scene and the drawer
+    (:class:`~wiggle.viewer.screen.ScreenWriter`, the one a replay uses)."""
 
     def __init__(self, config: ViewerConfig) -> None:
         rr = require_rerun()
@@ -285,7 +334,7 @@ class _SceneWriter:
         self.file: RrdFile | None = None
         self.url = ""
         self.rec = rr.RecordingStream("wiggle", make_default=False)
-        bp = scene.blueprint(rr, config.view)
+        bp = scene.blueprint(rr, config.view, accuracy=config.trials)
         if config.sink == "spawn":
             self.server = spawn_native(self.rec, bp)
         elif config.sink == "web":
@@ -294,103 +343,30 @@ class _SceneWriter:
             assert config.tmp is not None
             self.file = RrdFile(self.rec, config.tmp, bp)
         try:
-            scene.log_static(rr, self.rec, config.trajectory, config.view)
-            self._next_3d_t = -np.inf
-            self._reference_shown = False
-            self.arm = None
+            notes = {} if config.trials else {scene.ACCURACY_NOTE: NO_TRIALS_NOTE}
+            key = scene.key_text(config.view, config.force_scale_m_per_n)
+            scene.log_static(rr, self.rec, None, config.view, key, notes)
+            arm = None
             if config.robot is not None:
                 from wiggle.robot.model import load_arm
 
-                self.arm = load_arm(config.robot)
-                self._q = self.arm.ready
-                self._reached = False
-
+                arm = load_arm(config.robot)
+            self.screen = ScreenWriter(
+                rr,
+                self.rec,
+                ScreenConfig(
+                    config.view,
+                    config.max_distance_m,
+                    config.force_scale_m_per_n,
+                    config.trajectory_t,
+                    config.trajectory,
+                ),
+                arm,
+            )
         except BaseException:
             if self.server is not None:  # a viewer started for nothing: stopped
                 self.server.stop()
             raise
 
     def draw(self, frames: list[Any]) -> None:
-        rr, rec = self.rr, self.rec
-        t = np.array([f.t for f in frames])
-        gains = np.array([f.gains for f in frames])
-        diag = np.array([f.stiffness_diag for f in frames])
-        columns = {p: gains[:, k] for k, p in enumerate(scene.PRINCIPAL)}
-        columns |= {p: diag[:, k] for k, p in enumerate(scene.DIAGONAL)}
-        columns[scene.FORCE_NORM] = np.linalg.norm([f.force_base for f in frames], axis=1)
-        scene.send_series(rr, rec, t, columns)
-        scored = [f for f in frames if f.size_accuracy is not None]
-        if scored:
-            scene.send_series(
-                rr,
-                rec,
-                np.array([f.t for f in scored]),
-                {
-                    scene.ACCURACY[0]: np.array([f.size_accuracy for f in scored]),
-                    scene.ACCURACY[1]: np.array([f.orientation_accuracy for f in scored]),
-                },
-            )
-        for f in frames:
-            if f.event:
-                rec.set_time(scene.TIMELINE, duration=f.t)
-                for line in f.event.splitlines():
-                    rec.log(scene.EVENTS, rr.TextLog(line))
-            # 3D at most RATE_3D_HZ per second of *loop* time (several per batch with --fast).
-            if f.t >= self._next_3d_t:
-                self._next_3d_t = f.t + 1.0 / RATE_3D_HZ - 1e-9
-                self._draw_3d(f)
-
-    def _draw_3d(self, f: Any) -> None:
-        rr, rec, c = self.rr, self.rec, self.config
-        rec.set_time(scene.TIMELINE, duration=f.t)
-        ahead = None
-        if c.trajectory is not None and c.trajectory_t is not None:
-            # The path the end-effector will follow over the next AHEAD_S seconds.
-            ts = np.linspace(f.t, min(f.t + AHEAD_S, c.trajectory_t[-1]), 16)
-            ahead = np.column_stack(
-                [np.interp(ts, c.trajectory_t, c.trajectory[:, k]) for k in range(3)]
-            )
-        scene.log_pose(
-            rr,
-            rec,
-            f.ee,
-            f.marker,
-            f.axes,
-            f.frame,
-            c.max_distance_m,
-            f.force_base,
-            ahead,
-            force_scale_m_per_n=c.force_scale_m_per_n,
-            view_m=c.view.half_extent_m,
-        )
-        if f.reference_axes is not None:
-            line = 0.004 * c.view.half_extent_m
-            scene.log_reference(rr, rec, f.ee, f.reference_axes, f.reference_frame, line_m=line)
-            self._reference_shown = True
-        elif self._reference_shown:  # between trials: no stale reference on screen
-            scene.clear(rr, rec, scene.REFERENCE)
-            self._reference_shown = False
-        text = scene.status_text(f.trial, f.trials_total, f.size_accuracy, f.orientation_accuracy)
-        rec.log(scene.STATUS, rr.TextDocument(text, media_type="text/markdown"))
-        if self.arm is not None:
-            self._draw_arm(f.ee)
-
-    def _draw_arm(self, ee: np.ndarray) -> None:
-        """The arm with its tool on ``ee``, flange down, joints warm-started from the last
-        frame's (continuous); a pose out of reach leaves the last drawn arm."""
-        from wiggle.robot.ik import (
-            FLANGE_DOWN_MATRIX,
-            ORIENTATION_TOLERANCE_RAD,
-            POSITION_TOLERANCE_M,
-            solve_pose,
-        )
-        from wiggle.robot.shapes import arm_shapes
-
-        iterations = 30 if self._reached else 400
-        q, err_p, err_r = solve_pose(
-            self.arm, np.asarray(ee), FLANGE_DOWN_MATRIX, self._q, iterations
-        )
-        if err_p > POSITION_TOLERANCE_M or err_r > ORIENTATION_TOLERANCE_RAD:
-            return
-        self._q, self._reached = q, True
-        scene.log_arm(self.rr, self.rec, arm_shapes(self.arm, q))
+        self.screen.draw(frames)

@@ -1,17 +1,14 @@
 """``wiggle view``: sessions and profiles on the Rerun timeline, to scrub through.
 
-The same entities as the live view (:mod:`wiggle.viewer.scene`), from the stored samples:
-the commanded ellipsoid comes from the profile (a session is computed with its own stored
-parameters, exactly as ``compute`` and ``score`` do), the marker, perturbation and force from
-the session. 3D entities are logged at most :data:`RATE_3D_HZ` times per second of
-recording time, the time series at every sample. For a study, each trial as the operator
-saw it: its reference from the trial's start, the live accuracies while it runs (the same
-eqs. 11 and 14 as the live view, on the profile's ellipsoids), and at the press the
-demonstrated ellipsoid in white over the reference (``world/press/...``) with its scores
-(``status``, and a line in ``events``), kept :data:`PRESS_HOLD_S` s or until the next trial
-starts, then cleared: no reference outlives its trial. A trial the recording ended in is
-shown to the end and logged as unfinished. ``every_s`` adds a trail of ellipsoids along the
-trajectory (``world/trail``).
+A replay is drawn by the live view's own drawer (:class:`wiggle.viewer.screen.ScreenWriter`)
+from the frames the live loop made (:func:`screen_frames`), so it shows what the live screen
+showed at that time, pane by pane: the commanded ellipsoid from the profile (a session is
+computed with its own stored parameters, exactly as ``compute`` and ``score`` do: the live
+K), the marker, perturbation and force felt from the session; for a study, each trial's
+reference while it runs, the live accuracies (eqs. 11 and 14), and at the press the
+demonstrated ellipsoid in white over the reference (``world/press/...``) with its numbers,
+for :data:`wiggle.viewer.scene.PRESS_HOLD_S`. A trial the recording ended in is logged as
+unfinished. ``every_s`` adds a trail of ellipsoids along the trajectory (``world/trail``).
 
 Several files go into one recording, each under its own name where the views find it
 (``world/<stem>/commanded``, ``plots/principal/<stem>/k1``, ``events/<stem>``:
@@ -38,16 +35,19 @@ from wiggle.files.session import FORMAT as SESSION_FORMAT
 from wiggle.files.session import read_session
 from wiggle.params import Params
 from wiggle.study.metrics import orientation_accuracy, orientation_error, size_accuracy
-from wiggle.study.scoring import score_profile, stored_references
+from wiggle.study.scoring import stored_references
 from wiggle.viewer import require_rerun, scene
+from wiggle.viewer.screen import RATE_3D_HZ, Press, ScreenConfig, ScreenFrame, ScreenWriter
 from wiggle.viewer.sink import check_sink, recording
 
-RATE_3D_HZ = 30.0
 #: The most ellipsoids a trail (``every_s``) draws: more is no picture, only memory.
 MAX_TRAIL = 10_000
-#: How long a trial's press ellipsoid and scores stay on screen (at most until the next
-#: trial starts), s.
-PRESS_HOLD_S = 2.0
+#: The force plot's note when no file holds a force.
+NO_FORCE_NOTE = (
+    "A profile carries no device force: view its session for the force the operator felt."
+)
+#: The accuracy plot's note when no file holds a trial.
+NO_TRIALS_NOTE = "No trials: a free demonstration has no reference, so no accuracy."
 
 
 def view_files(
@@ -99,12 +99,22 @@ def view_files(
             item.position = item.position + item.offset
     arms = [_arm_path(item, robot) for item in loaded] if robot is not None else None
     rec = rr.RecordingStream("wiggle", make_default=False)
-    geometry = _geometry(loaded)
-    bp = scene.blueprint(rr, geometry)
+    geometry = _geometry(loaded, arms)
+    has_force = any(
+        item.session is not None and item.session.samples.force is not None for item in loaded
+    )
+    has_trials = any(item.profile.references for item in loaded)
+    bp = scene.blueprint(rr, geometry, force=has_force, accuracy=has_trials)
+    notes = {} if has_force else {scene.FORCE_NOTE: NO_FORCE_NOTE}
+    if not has_trials:
+        notes[scene.ACCURACY_NOTE] = NO_TRIALS_NOTE
+    force_scale = geometry.force_scale(max(item.params.haptic.force_max_n for item in loaded))
+    has_marker = any(item.session is not None for item in loaded)
+    key = scene.key_text(geometry, force_scale if has_force else None, marker=has_marker)
     with recording(
         rec, sink, force, inputs=paths, blueprint=bp, on_url=on_url, keep_serving=keep_serving
     ):
-        scene.log_static(rr, rec, None, geometry)
+        scene.log_static(rr, rec, None, geometry, key, notes)
         for k, item in enumerate(loaded):
             root = item.path.stem if len(loaded) > 1 else ""
             arm = arms[k] if arms else None
@@ -127,18 +137,26 @@ class _Loaded:
         self.offset = np.zeros(3)
 
 
-def _geometry(loaded: Sequence[_Loaded]) -> scene.ViewGeometry:
-    """The views fitted to what the files hold: every end-effector and marker position, and
-    the reach around them; from the first file's operator side."""
-    points = []
-    for item in loaded:
-        points.append(item.position)
-        if item.session is not None:
-            points.append(np.asarray(item.session.samples.marker) + item.offset)
-    reach = max(item.reach_m for item in loaded)
-    all_points = np.vstack(points)
-    g = scene.workspace_geometry(all_points, loaded[0].params.device.rotation, 0.0, 0.0)
-    return dataclasses.replace(g, half_extent_m=max(g.half_extent_m, 1.1 * reach))
+def _geometry(
+    loaded: Sequence[_Loaded], arms: Sequence[tuple[Any, dict[int, np.ndarray]]] | None
+) -> scene.ViewGeometry:
+    """The views fitted to the work: every end-effector position, the marker's reach around
+    it (``sqrt(2) sigma_max``, where it turns red; the largest ellipsoid, ``sigma_max``,
+    fits inside), and the arm where drawn; from the first file's operator side."""
+    points = np.vstack([item.position for item in loaded])
+    margin = max(item.reach_m for item in loaded)
+    extra = None
+    if arms:
+        from wiggle.robot.shapes import arm_shapes, shape_points
+
+        extra = np.vstack(
+            [
+                shape_points(arm_shapes(arm, q))
+                for arm, joints in arms
+                for q in list(joints.values())[:: max(1, len(joints) // 8)]
+            ]
+        )
+    return scene.fit_geometry(points, loaded[0].params.device.rotation, margin, extra)
 
 
 def _frame_times(item: _Loaded) -> np.ndarray:
@@ -190,165 +208,181 @@ def _log_item(
     view: scene.ViewGeometry,
     arm_path: tuple[Any, dict[int, np.ndarray]] | None = None,
 ) -> None:
-    from scipy.spatial.transform import Rotation
-
+    """One file through the live view's drawer, from its own frames."""
     p = item.profile
-    off = item.offset
-    position = np.asarray(p.position) + off
+    position = item.position
     t = np.asarray(p.t, dtype=float)
-    frames = Rotation.from_quat(p.rotation).as_matrix()
-    at = lambda path: scene.entity(root, path)  # noqa: E731
-    if len(t) > 1:
-        rec.log(
-            at(scene.TRAJECTORY),
-            rr.LineStrips3D([position], colors=[(150, 150, 150)], radii=0.002),
-            static=True,
-        )
-    # Time series: every sample, one batch each.
-    gains = np.linalg.eigvalsh(p.stiffness)  # ascending: the order of the axes (descending)
-    diag = np.diagonal(p.stiffness, axis1=1, axis2=2)
-    columns = {at(path): gains[:, k] for k, path in enumerate(scene.PRINCIPAL)}
-    columns |= {at(path): diag[:, k] for k, path in enumerate(scene.DIAGONAL)}
-    s = item.session
-    force_base = None
-    if s is not None and s.samples.force is not None:
-        force_base = s.samples.force @ item.params.device.rotation.T
-        columns[at(scene.FORCE_NORM)] = np.linalg.norm(force_base, axis=1)
-    scene.send_series(rr, rec, t, columns)
-    # 3D: at most RATE_3D_HZ per second of recording time.
+    config = ScreenConfig(
+        view,
+        item.reach_m,
+        view.force_scale(item.params.haptic.force_max_n),
+        t if len(t) > 1 else None,
+        position if len(t) > 1 else None,
+        root,
+    )
+    writer = ScreenWriter(rr, rec, config, None if arm_path is None else arm_path[0])
+    frames, last_event = screen_frames(item, on_warning)
     if arm_path is not None:
-        from wiggle.robot.shapes import arm_shapes
-    view_m = view.half_extent_m
-    scale = scene.force_scale(item.params.haptic.force_max_n, view_m)
-    for i in _frame_times(item):
-        rec.set_time(scene.TIMELINE, duration=float(t[i]))
-        marker = s.samples.marker[i] + off if s is not None else None
-        force = force_base[i] if force_base is not None else None
-        scene.log_pose(
-            rr,
-            rec,
-            position[i],
-            marker,
-            p.axes[i],
-            frames[i],
-            item.reach_m,
-            force,
-            root=root,
-            force_scale_m_per_n=scale,
-            view_m=view_m,
-        )
-        if arm_path is not None:
-            scene.log_arm(rr, rec, arm_shapes(arm_path[0], arm_path[1][int(i)]), root)
+        joints = arm_path[1]
+        frames = [
+            dataclasses.replace(f, robot_q=joints.get(i)) if i in joints else f
+            for i, f in enumerate(frames)
+        ]
+    step = 1000  # frames per batch, as the live view sends them (bounded memory in Rerun's calls)
+    for k in range(0, len(frames), step):
+        writer.draw(frames[k : k + step])
+    if last_event and len(t):
+        rec.set_time(scene.TIMELINE, duration=float(t[-1]))
+        rec.log(scene.entity(root, scene.EVENTS), rr.TextLog(last_event))
     if every_s is not None and every_s > 0:
         picks = np.searchsorted(t, np.arange(t[0], t[-1] + 1e-9, every_s))
         picks = np.unique(np.clip(picks, 0, len(t) - 1))
         rec.log(
-            at("world/trail"),
-            rr.Ellipsoids3D(
-                half_sizes=p.axes[picks],
-                quaternions=p.rotation[picks],
-                centers=position[picks],
-                colors=[scene.COMMANDED_RGBA],
-                fill_mode="MajorWireframe",
+            scene.entity(root, "world/trail"),
+            scene.ellipsoids(
+                rr,
+                p.axes[picks],
+                p.rotation[picks],
+                position[picks],
+                line_m=view.cue_m("ellipsoid"),
+                alpha=150,
             ),
             static=True,
         )
-    _log_trials(rr, rec, item, root, on_warning, 0.004 * view.half_extent_m)
 
 
-def _log_trials(rr, rec, item: _Loaded, root: str, on_warning, line_m: float) -> None:  # type: ignore[no-untyped-def]
+def screen_frames(
+    item: _Loaded, on_warning: Callable[[str], None] | None = None
+) -> tuple[list[ScreenFrame], str | None]:
+    """The frames the live screen showed, one per sample, rebuilt from a file: the
+    commanded ellipsoid of the profile (a session's computed with its own parameters, which
+    gives the live K: one method), the marker and the force felt from a session, and each
+    trial's reference, live accuracies (eqs. 11 and 14, as the live loop computes them) and
+    press. Also the line to log at the end (a trial the recording ended in), or None."""
     from scipy.spatial.transform import Rotation
 
-    p = dataclasses.replace(item.profile, position=np.asarray(item.profile.position) + item.offset)
-    refs = stored_references(p, item.path) if p.references else None
-    if refs is None:
-        return
-    by_id = refs.by_id()
-    at = lambda path: scene.entity(root, path)  # noqa: E731
-    try:
-        scores, warnings = score_profile(p, refs, item.path.stem, path=item.path)
-    except InputError as exc:
-        if on_warning is not None:
-            on_warning(f"{item.path}: trials not scored ({exc.detail})")
-        scores, warnings = [], []
-    for w in warnings:
-        if on_warning is not None:
-            on_warning(w)
-    score_of = {sc.trial: sc for sc in scores}
+    p = item.profile
     t = np.asarray(p.t, dtype=float)
-    trials = [(tr.trial, tr.t_start, tr.t_end, tr.reference) for tr in p.trials]
-    trials += _unfinished(item, {tr.trial for tr in p.trials})
-    trials.sort(key=lambda tr: tr[1])
-    total = max(len(refs.references), max((tr[0] for tr in trials), default=-1) + 1)
+    n = len(t)
+    axes = np.asarray(p.axes, dtype=float)
     frames = Rotation.from_quat(p.rotation).as_matrix()
-    for k, (number, t_start, t_end, ref_id) in enumerate(trials):
+    gains = np.linalg.eigvalsh(p.stiffness)  # ascending: the order of the axes (descending)
+    diag = np.diagonal(p.stiffness, axis1=1, axis2=2)
+    valid = np.asarray(p.valid, dtype=bool)
+    s = item.session
+    marker = force_base = None
+    if s is not None:
+        marker = np.asarray(s.samples.marker) + item.offset
+        if s.samples.force is not None:
+            force_base = np.asarray(s.samples.force) @ item.params.device.rotation.T
+    orientation = None if p.orientation is None else np.asarray(p.orientation)
+    # Per sample: the trial under way (the count of presses so far), the reference shown.
+    shown: list[Any] = [None] * n
+    trial_of = np.zeros(n, dtype=int)
+    s_acc = np.full(n, np.nan)
+    o_acc = np.full(n, np.nan)
+    events: dict[int, list[str]] = {}
+    presses: dict[int, Press] = {}
+    trials, total, by_id = _trials(item, on_warning)
+    last_event = None
+    for number, t_start, t_end, ref_id in trials:
         ref = by_id.get(ref_id)
         if ref is None:
             continue
         finished = np.isfinite(t_end)
-        stop = t_end if finished else float(t[-1])
-        next_start = trials[k + 1][1] if k + 1 < len(trials) else np.inf
-        rec.set_time(scene.TIMELINE, duration=float(t_start))
-        i0 = int(np.clip(np.searchsorted(t, t_start), 0, len(t) - 1))
-        label = f"trial {number + 1} of {total}"
-        rec.log(at(scene.EVENTS), rr.TextLog(f"trial {number + 1} start: {ref.id}"))
-        rec.log(
-            scene.STATUS, rr.TextDocument(f"**{label}**\n\n{ref.id}", media_type="text/markdown")
-        )
-        scene.log_reference(
-            rr, rec, p.position[i0], ref.axes, ref.frame, at(scene.REFERENCE), line_m
-        )
-        # The live accuracies, as the operator saw them during the trial.
-        rows = np.flatnonzero((t >= t_start) & (t <= stop) & np.asarray(p.valid, dtype=bool))
-        if len(rows):
-            ref_axes = np.broadcast_to(np.asarray(ref.axes), (len(rows), 3))
-            ref_frame = np.broadcast_to(ref.frame, (len(rows), 3, 3))
-            size = size_accuracy(ref_axes, p.axes[rows])
-            orient = orientation_accuracy(
-                orientation_error(ref_axes, ref_frame, p.axes[rows], frames[rows])
-            )
-            scene.send_series(
-                rr,
-                rec,
-                t[rows],
-                {at(scene.ACCURACY[0]): size, at(scene.ACCURACY[1]): orient},
-            )
-        sc = score_of.get(number)
-        rec.set_time(scene.TIMELINE, duration=float(stop))
-        scene.clear(rr, rec, at(scene.REFERENCE))
-        if not finished or sc is None:
-            what = "unfinished (the recording ended)" if not finished else "not scored"
-            rec.log(at(scene.EVENTS), rr.TextLog(f"trial {number + 1} {what}"))
-            rec.log(
-                scene.STATUS, rr.TextDocument(f"**{label}**\n\n{what}", media_type="text/markdown")
-            )
+        i0 = int(np.searchsorted(t, t_start - 1e-9))
+        i1 = int(np.searchsorted(t, t_end, side="right")) - 1 if finished else n - 1
+        i1 = min(max(i1, i0), n - 1)
+        if i0 >= n:
             continue
-        i = int(np.clip(np.searchsorted(t, sc.t_end_s, side="right") - 1, 0, len(t) - 1))
-        numbers = (
-            f"size {sc.size_accuracy_pct:.1f} %, orientation {sc.orientation_accuracy_pct:.1f} % "
-            f"({sc.orientation_error_deg:.1f} deg)"
+        events.setdefault(i0, []).append(f"trial {number + 1} start: {ref.id}")
+        rows = np.arange(i0, i1 + 1)
+        trial_of[i0:] = number
+        for i in rows[:-1] if finished else rows:
+            shown[i] = ref
+        live = rows[valid[rows]]
+        if len(live):
+            ref_axes = np.broadcast_to(np.asarray(ref.axes), (len(live), 3))
+            ref_frame = np.broadcast_to(ref.frame, (len(live), 3, 3))
+            s_acc[live] = size_accuracy(ref_axes, axes[live])
+            o_acc[live] = orientation_accuracy(
+                orientation_error(ref_axes, ref_frame, axes[live], frames[live])
+            )
+        if not finished:
+            last_event = f"trial {number + 1} unfinished (the recording ended)"
+            continue
+        scored = bool(valid[i1])
+        alpha = (
+            float(orientation_error(np.asarray(ref.axes), ref.frame, axes[i1], frames[i1]))
+            if scored
+            else None
         )
-        rec.log(at(scene.EVENTS), rr.TextLog(f"trial {number + 1} done: {numbers}"))
-        rec.log(
-            scene.STATUS,
-            rr.TextDocument(f"**{label} done**\n\n{numbers}", media_type="text/markdown"),
+        press = Press(
+            number,
+            ref.id,
+            axes[i1],
+            frames[i1],
+            np.asarray(ref.axes),
+            ref.frame,
+            float(s_acc[i1]) if scored else None,
+            float(o_acc[i1]) if scored else None,
+            None if alpha is None else math.degrees(alpha),
         )
-        rec.log(
-            at(scene.PRESS_COMMANDED),
-            scene.ellipsoids(
-                rr,
-                [p.axes[i]],
-                [p.rotation[i]],
-                [p.position[i]],
-                rgba=scene.PRESS_RGBA,
-                line_m=line_m,
-            ),
+        presses[i1] = press
+        events.setdefault(i1, []).insert(0, press.text())
+        trial_of[i1:] = number + 1
+    out = []
+    for i in range(n):
+        ref = shown[i]
+        press = presses.get(i)
+        scored = ref is not None and press is None and bool(np.isfinite(s_acc[i]))
+        out.append(
+            ScreenFrame(
+                t=float(t[i]),
+                ee=item.position[i],
+                marker=None if marker is None else marker[i],
+                axes=axes[i],
+                frame=frames[i],
+                gains=gains[i],
+                stiffness_diag=diag[i],
+                force_base=None if force_base is None else force_base[i],
+                valid=bool(valid[i]),
+                trial=int(trial_of[i]),
+                trials_total=total,
+                reference_id=None if ref is None else ref.id,
+                reference_axes=None if ref is None else np.asarray(ref.axes),
+                reference_frame=None if ref is None else ref.frame,
+                size_accuracy=float(s_acc[i]) if scored else None,
+                orientation_accuracy=float(o_acc[i]) if scored else None,
+                event="\n".join(events[i]) if i in events else None,
+                press=press,
+                ee_orientation=None if orientation is None else orientation[i],
+            )
         )
-        scene.log_reference(
-            rr, rec, p.position[i], ref.axes, ref.frame, at(scene.PRESS_REFERENCE), line_m
-        )
-        rec.set_time(scene.TIMELINE, duration=float(min(stop + PRESS_HOLD_S, next_start)))
-        scene.clear(rr, rec, at("world/press"))
+    return out, last_event
+
+
+def _trials(
+    item: _Loaded, on_warning: Callable[[str], None] | None
+) -> tuple[list[tuple[int, float, float, str]], int, dict[str, Any]]:
+    """(trial, start s, end s or nan, reference id) in order of their start, how many trials
+    the set has, and its references by id; nothing for a free demonstration."""
+    p = dataclasses.replace(item.profile, position=item.position)
+    refs = stored_references(p, item.path) if p.references else None
+    if refs is None:
+        return [], 0, {}
+    by_id = refs.by_id()
+    trials = [(tr.trial, tr.t_start, tr.t_end, tr.reference) for tr in p.trials]
+    trials += _unfinished(item, {tr.trial for tr in p.trials})
+    trials.sort(key=lambda tr: tr[1])
+    for number, _, _, ref_id in trials:
+        if ref_id not in by_id and on_warning is not None:
+            on_warning(
+                f"{item.path}: trial {number + 1}: reference {ref_id!r} is not in the stored "
+                "reference set (not shown)"
+            )
+    total = max(len(refs.references), max((tr[0] for tr in trials), default=-1) + 1)
+    return trials, total, by_id
 
 
 def _unfinished(item: _Loaded, finished: set[int]) -> list[tuple[int, float, float, str]]:

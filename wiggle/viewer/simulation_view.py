@@ -2,7 +2,7 @@
 
 The arm (its capsules and hand) as the unprobed run moved it, at 30 Hz of simulated time;
 the tool's path and the commanded path; at each probe time, the commanded (blue) and the
-realised (orange) compliance ellipsoids at the tool, each the displacement a push of
+realised (cyan) compliance ellipsoids at the tool, each the displacement a push of
 :data:`wiggle.robot.picture.PUSH_N` newtons would cause (semi-axes ``F / k_i``), and the
 pushes along x, y, z as arrows (0.02 m per N). Entities::
 
@@ -29,7 +29,6 @@ from wiggle.viewer.sink import recording
 
 RATE_3D_HZ = 30.0
 ARROW_M_PER_N = 0.02
-REALISED_RGBA = (255, 140, 30, 110)
 
 
 def view_simulation(
@@ -59,43 +58,65 @@ def view_simulation(
     from scipy.spatial.transform import Rotation
 
     from wiggle.robot.picture import compliance_ellipsoid
-    from wiggle.robot.shapes import arm_shapes
+    from wiggle.robot.shapes import arm_shapes, shape_points
 
     rr = require_rerun()
     rec = rr.RecordingStream("wiggle-simulate", make_default=False)
-    with recording(rec, sink, force, on_url=on_url, keep_serving=keep_serving):
-        rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    # The views fitted to the tool's path, the arm and the largest push ellipsoid, in the
+    # one camera rule of the operator's screen (z up; front and top views).
+    step = max(1, round(1.0 / (RATE_3D_HZ * float(np.median(np.diff(t)))))) if len(t) > 1 else 1
+    rows = np.unique(np.r_[np.arange(0, len(t), step), len(t) - 1])
+    arm_points = np.vstack(
+        [shape_points(arm_shapes(arm, q[i])) for i in rows[:: max(1, len(rows) // 8)]]
+    )
+    sizes = [compliance_ellipsoid(k)[0].max() for k in (*k_commanded, *k_realised)]
+    geometry = scene.fit_geometry(tool, np.eye(3), max(sizes, default=0.05), arm_points)
+    key = scene.key_text(geometry, None, realised=True) + (
+        f"\n- red arrows: the pushes, {force_n:g} N along x, y, z"
+    )
+    bp = scene.blueprint(rr, geometry, plots=False)
+    with recording(rec, sink, force, blueprint=bp, on_url=on_url, keep_serving=keep_serving):
+        scene.log_static(rr, rec, None, geometry, key)
         rec.log(
             "world/tool_path",
-            rr.LineStrips3D([tool], colors=[(150, 150, 150)], radii=0.002),
+            rr.LineStrips3D(
+                [tool], colors=[scene.PALETTE["trajectory"]], radii=geometry.cue_m("trajectory")
+            ),
             static=True,
         )
         rec.log(
             "world/commanded_path",
-            rr.LineStrips3D([commanded], colors=[(70, 130, 230)], radii=0.0015),
+            rr.LineStrips3D(
+                [commanded],
+                colors=[scene.PALETTE["commanded"]],
+                radii=geometry.cue_m("trajectory"),
+            ),
             static=True,
         )
-        step = max(1, round(1.0 / (RATE_3D_HZ * float(np.median(np.diff(t)))))) if len(t) > 1 else 1
-        for i in np.unique(np.r_[np.arange(0, len(t), step), len(t) - 1]):
+        for i in rows:
             rec.set_time(scene.TIMELINE, duration=float(t[i]))
             scene.log_arm(rr, rec, arm_shapes(arm, q[i]))
-            rec.log(scene.EE, rr.Points3D([tool[i]], radii=0.01, colors=[(40, 40, 40)]))
+            rec.log(
+                scene.EE,
+                rr.Points3D([tool[i]], radii=geometry.cue_m("ee"), colors=[scene.PALETTE["ee"]]),
+            )
         for p, when in enumerate(probe_times):
             rec.set_time(scene.TIMELINE, duration=float(when))
             i = int(np.clip(np.searchsorted(t, when), 0, len(t) - 1))
-            for name, k, rgba in (
-                ("world/probe/commanded", k_commanded[p], scene.COMMANDED_RGBA),
-                ("world/probe/realised", k_realised[p], REALISED_RGBA),
+            for name, k, colour in (
+                ("world/probe/commanded", k_commanded[p], "commanded"),
+                ("world/probe/realised", k_realised[p], "realised"),
             ):
                 axes, rot = compliance_ellipsoid(k)
                 rec.log(
                     name,
-                    rr.Ellipsoids3D(
-                        half_sizes=[axes],
-                        quaternions=[Rotation.from_matrix(rot).as_quat()],
-                        centers=[tool[i]],
-                        colors=[rgba],
-                        fill_mode="MajorWireframe",
+                    scene.ellipsoids(
+                        rr,
+                        [axes],
+                        [Rotation.from_matrix(rot).as_quat()],
+                        [tool[i]],
+                        colour,
+                        geometry.cue_m("ellipsoid"),
                     ),
                 )
             rec.log(
@@ -104,5 +125,6 @@ def view_simulation(
                     origins=np.tile(tool[i], (3, 1)),
                     vectors=np.eye(3) * force_n * ARROW_M_PER_N,
                     colors=[(200, 40, 40)],
+                    radii=geometry.cue_m("force"),
                 ),
             )
