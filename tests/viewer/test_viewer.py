@@ -175,7 +175,7 @@ def test_a_replay_shows_what_the_live_screen_showed(recorded, tmp_path):
                 if "radii" in column:
                     continue  # cue sizes: live fits the whole trajectory, a replay what was recorded
                 if column == "Arrows3D:vectors":  # the same force, drawn to each one's scale
-                    x, y = (np.array(v) / np.linalg.norm(v) for v in (x, y))
+                    x, y = (np.array(v) / max(np.linalg.norm(v), 1e-300) for v in (x, y))
                 if column == "Ellipsoids3D:quaternions":  # a frame's signs may differ
                     half = "Ellipsoids3D:half_sizes"
                     x, y = ellipsoid(ra[half][0], x[0]), ellipsoid(rb[half][0], y[0])
