@@ -123,6 +123,15 @@ def export(
         help="Prepend a ramp of S seconds from the controller's initial stiffness (mayr).",
         metavar="S",
     ),
+    control_rate: float | None = typer.Option(
+        None,
+        "--control-rate",
+        rich_help_panel="Controller",
+        help="The robot's control loop, Hz, that the controller's filters run at (the YAML's "
+        "update_frequency) \\[default: the target's: 1000, a Franka's].",
+        metavar="HZ",
+        show_default=False,
+    ),
     diagonal_only: bool = typer.Option(
         False,
         "--diagonal-only",
@@ -260,6 +269,7 @@ def export(
             target=None if target is None else target.value,
             diagonal_only=diagonal_only,
             ramp_in_s=ramp_in,
+            control_rate_hz=control_rate,
             rotational_stiffness=rotational_stiffness,
             clamp=clamp,
             frame_id=frame_id,

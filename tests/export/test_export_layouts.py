@@ -425,11 +425,12 @@ def test_the_check_runs_on_what_the_controller_executes(tmp_path):
     meta = json.loads((tmp_path / "m.csv.meta.json").read_text())
     ex = meta["executed"]
     assert ex["commanded_stable"] is False and ex["margin_commanded"] > 0
-    # Independently: the filter tick by tick at 500 Hz, then the condition on its output.
+    # Independently: the filter tick by tick at the 1 kHz a Franka updates the controller,
+    # then the condition on its output.
     prof = read_profile(src)
-    step = -np.expm1(-1.0 / (0.2 * 500.0))
-    k_run = simulate_ticks(prof.t, prof.stiffness, step, 500.0)
-    d_run = simulate_ticks(prof.t, damping_scalar_mass(prof.stiffness, 1.0, 1.0), step, 500.0)
+    step = -np.expm1(-1.0 / (0.2 * 1000.0))
+    k_run = simulate_ticks(prof.t, prof.stiffness, step, 1000.0)
+    d_run = simulate_ticks(prof.t, damping_scalar_mass(prof.stiffness, 1.0, 1.0), step, 1000.0)
     ref = kronander_billard(prof.t, k_run, d_run)
     assert ref.stable and meta["checks"]["margin"] == pytest.approx(ref.margin, rel=1e-6)
     # D filtered apart from K: the executed damping ratio dips below 1 after the rise.
@@ -705,6 +706,10 @@ def test_every_bag_has_the_controller_configuration_its_sidecar_assumes(posed, t
     bags = {
         "mayr2": ("--layout", "mayr", "--diagonal-only", "--ramp-in", "1"),
         "mayr1.bag": ("--layout", "mayr", "--diagonal-only", "--ramp-in", "1", "--ros", "1"),
+        "mayr500.bag": (
+            *("--layout", "mayr", "--diagonal-only", "--ros", "1", "--control-rate", "500"),
+            *("--ramp-in", "1"),
+        ),
         "icube": ("--layout", "icube"),
         "icube_robot": ("--layout", "icube", "--robot", "panda", "--at", "0.5,0.1,0.4"),
         "franka.bag": ("--layout", "franka", "--clamp", "--diagonal-only"),
@@ -739,15 +744,27 @@ def test_every_bag_has_the_controller_configuration_its_sidecar_assumes(posed, t
         ]["type"]
         == "cartesian_impedance_controller/CartesianImpedanceController"
     )
+    # the robot's 1 kHz control loop, not the bag's 500 Hz: the filters are per update
     ros1 = load["mayr1.bag"]["CartesianImpedance_trajectory_controller"]
-    assert ros1["filtering"] == ros2["filtering"] and ros1["update_frequency"] == 500.0
-    # ICube: the matrices' frame is the poses' frame; the natural inertia only with --robot
-    for name, natural in (("icube", False), ("icube_robot", True)):
+    assert ros1["filtering"] == ros2["filtering"] and ros1["update_frequency"] == 1000.0
+    assert ros2["update_frequency"] == 1000.0
+    # another loop (--control-rate): the same 0.1 s filter, its share computed for 500 Hz
+    slow = load["mayr500.bag"]["CartesianImpedance_trajectory_controller"]
+    meta500 = json.loads((tmp_path / "mayr500.bag.meta.json").read_text())
+    assert slow["update_frequency"] == 500.0
+    assert mayr_step(slow["filtering"]["stiffness"], 500.0) == pytest.approx(
+        meta500["executed"]["command_filter"]["step_per_tick"], rel=1e-9
+    )
+    assert meta500["executed"]["command_filter"]["time_constant_s"] == pytest.approx(0.1)
+    # ICube: the matrices' frame is the poses' frame; the natural inertia always (its example
+    # setup has no F/T sensor), and no null-space control (not implemented there)
+    for name in ("icube", "icube_robot"):
         got, _ = read_bag(tmp_path / name)
         (msgs,) = got.values()
         vic = load[name]["cartesian_impedance_controller"]["ros__parameters"]["vic"]
         assert vic["frame"]["id"] == msgs[0][1].header.frame_id == "iiwa_base"
-        assert vic["use_natural_robot_inertia"] is natural
+        assert vic["use_natural_robot_inertia"] is True
+        assert vic["activate_nullspace_control"] is False
     # franka_ros: one isotropic stiffness, the median of the mean principal K, within its range
     k = read_profile(posed).stiffness
     expected = min(400.0, float(np.median(np.linalg.eigvalsh(k).mean(axis=1))))
@@ -793,17 +810,35 @@ def test_ramp_in_edges_are_refused_before_work(posed, tmp_path):
         posed, "-o", tmp_path / "m", "--layout", "mayr", "--ramp-in", "1", "--start-time", "0"
     )
     assert res.exit_code == 2 and "--start-time 0" in " ".join(res.output.split())
-    # Mayr's filter cannot go below its clamped step: 0.073 s at 500 Hz is refused
-    res = invoke(posed, "-o", tmp_path / "m", "--layout", "mayr", "--filter-time-constant", "0.073")
-    assert res.exit_code == 2 and "at least 0.073" in " ".join(res.output.split())
+    # Mayr's filter cannot go below its clamped step: 0.0725 s at 1 kHz is refused, and
+    # 0.073 s at 500 Hz
+    res = invoke(
+        posed, "-o", tmp_path / "m", "--layout", "mayr", "--filter-time-constant", "0.0725"
+    )
+    assert res.exit_code == 2 and "at least 0.0729 s at 1000 Hz" in " ".join(res.output.split())
+    res = invoke(
+        posed,
+        *("-o", tmp_path / "m", "--layout", "mayr", "--filter-time-constant", "0.073"),
+        *("--control-rate", "500"),
+    )
+    assert res.exit_code == 2 and "at least 0.0734 s at 500 Hz" in " ".join(res.output.split())
+    # ROS 2's controller takes update_frequency in [200, 1000] Hz; franka's loop is fixed
+    res = invoke(posed, "-o", tmp_path / "m", "--layout", "mayr", "--control-rate", "2000")
+    assert res.exit_code == 2 and "[200, 1000] Hz" in " ".join(res.output.split())
+    res = invoke(posed, "-o", tmp_path / "m.bag", "--layout", "franka", "--control-rate", "500")
+    assert res.exit_code == 2 and "runs at 1000 Hz" in " ".join(res.output.split())
     assert not list(tmp_path.iterdir())
 
 
 def test_mayr_s_shortest_time_constant_is_its_clamped_step():
-    """filterStep with p clamped at 0.999999, written out: its time constant at 500 Hz."""
-    from wiggle.export.targets import MAYR_MIN_TIME_CONSTANT_S
+    """filterStep with p clamped at 0.999999, written out: its time constant at the 1 kHz
+    a Franka updates it at, and at its shipped 500 Hz."""
+    from wiggle.export.targets import MAYR_MIN_TIME_CONSTANT_S, mayr_min_time_constant_s
 
     kappa = -1 / np.log(1 - 0.999999)
-    step = 1 / (kappa * 500 + 1)
-    assert MAYR_MIN_TIME_CONSTANT_S == pytest.approx(-1 / (500 * np.log(1 - step)), rel=1e-12)
-    assert 0.0733 < MAYR_MIN_TIME_CONSTANT_S < 0.0735
+    for rate, shortest in ((1000.0, MAYR_MIN_TIME_CONSTANT_S), (500.0, None)):
+        step = 1 / (kappa * rate + 1)
+        got = shortest if shortest is not None else mayr_min_time_constant_s(rate)
+        assert got == pytest.approx(-1 / (rate * np.log(1 - step)), rel=1e-12)
+    assert 0.0733 < mayr_min_time_constant_s(500.0) < 0.0735
+    assert 0.0726 < MAYR_MIN_TIME_CONSTANT_S < 0.0730

@@ -335,7 +335,8 @@ def test_targets_carry_their_figures_and_sources():
     )
     assert "ComplianceController.cfg" in " ".join(z.sources)
     m = TARGETS["mayr"]
-    assert (m.k_max_n_per_m, m.k_rot_max, m.rate_hz) == (1500.0, 100.0, 500.0)
+    # its rate: the robot loop that updates it (a Franka's 1 kHz), not its 500 Hz default
+    assert (m.k_max_n_per_m, m.k_rot_max, m.rate_hz) == (1500.0, 100.0, 1000.0)
     assert not TARGETS["icube"].diagonal_only and TARGETS["icube"].k_max_n_per_m is None
     assert TARGETS["generic"].k_max_n_per_m is None
     assert all(t.sources for t in TARGETS.values())

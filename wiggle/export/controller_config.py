@@ -15,11 +15,12 @@ One YAML file per bag, ``NAME.controller.yaml`` (inside a ROS 2 bag directory, b
     ``κ = (1 / step - 1) / f``.
 ``icube``
     ``vic.frame.id`` (the frame of the streamed matrices: the base link for
-    ``--stiffness-frame base``) and ``vic.use_natural_robot_inertia``: the streamed inertia is
-    used only when it is false, and the vanilla impedance rule then needs a force/torque
-    sensor (``vanilla_cartesian_impedance_rule.cpp`` l.128-138, 7d0f2cd); with the damping
-    from the robot's own inertia (``export --robot``) it is true, and the controller's natural
-    inertia is the one D was designed for.
+    ``--stiffness-frame base``), ``vic.use_natural_robot_inertia: true`` (with false the
+    vanilla impedance rule needs a force/torque sensor and fails every update without one,
+    ``vanilla_cartesian_impedance_rule.cpp`` l.130-138, 7d0f2cd; its example setup has none)
+    and ``vic.activate_nullspace_control: false`` (not implemented: true fails, l.253-259,
+    and its example configuration sets true). With ``export --robot`` the damping is designed
+    for that natural inertia.
 ``franka``
     The ``dynamic_reconfigure`` values of ``cfg/compliance_param.cfg`` (franka_ros develop
     c11f000 l.8-12), for ``rosrun dynamic_reconfigure dynparam load
@@ -113,13 +114,14 @@ def _nested(path: str, entries: list[Entry]) -> list[Entry]:
 def _mayr(prepared: Any, ns: str) -> tuple[list[Entry], dict[str, Any], str]:
     f = prepared.executed.command_filter if prepared.executed is not None else None
     p = mayr_filtering(f)
-    rate = f.tick_hz if f is not None else 500.0
+    rate = prepared.options.control_rate
     tau = "no filter" if p >= 1.0 else f"tau {f.time_constant_s:.3g} s, the sidecar's model"
     params: list[Entry] = [
         (
             "update_frequency",
             float(rate),
-            "Hz, your control loop's rate: the filter below is computed for it",
+            "Hz, the robot's control loop (a Franka's 1 kHz; export --control-rate for "
+            "another): the filters below are per update, computed for this rate",
         ),
         ("delta_tau_max", 1.0, "N m per tick (its default)"),
         (
@@ -164,15 +166,21 @@ def _mayr(prepared: Any, ns: str) -> tuple[list[Entry], dict[str, Any], str]:
 
 def _icube(prepared: Any, ns: str) -> tuple[list[Entry], dict[str, Any], str]:
     o = prepared.options
-    natural = prepared.damping_model.inertia_series is not None
+    designed = prepared.damping_model.inertia_series is not None
+    # Its example setup has no F/T sensor: without the natural inertia the vanilla rule fails
+    # every update and the controller returns an error (7d0f2cd
+    # vanilla_cartesian_impedance_rule.cpp l.130-138, cartesian_vic_rule.cpp l.494-520).
     inertia_note = (
-        "true: D was designed for the arm's own inertia (export --robot); no F/T sensor needed"
-        if natural
-        else "false: the streamed inertia is used, and the impedance rule needs a F/T sensor "
-        "(ft_sensor.is_enabled); without one, export with --robot and set true"
+        "true: no F/T sensor needed; D was designed for the arm's own inertia (export --robot)"
+        if designed
+        else "true: no F/T sensor needed (false needs ft_sensor.is_enabled); D assumes the "
+        "export's mass model, not the arm's (export --robot designs it for the arm)"
     )
     vic: list[Entry] = []
-    values: dict[str, Any] = {"vic.use_natural_robot_inertia": natural}
+    values: dict[str, Any] = {
+        "vic.use_natural_robot_inertia": True,
+        "vic.activate_nullspace_control": False,
+    }
     if o.stiffness_frame == "base":
         vic.append(
             (
@@ -182,7 +190,15 @@ def _icube(prepared: Any, ns: str) -> tuple[list[Entry], dict[str, Any], str]:
             )
         )
         values["vic.frame.id"] = o.frame_id
-    vic.append(("use_natural_robot_inertia", natural, inertia_note))
+    vic.append(("use_natural_robot_inertia", True, inertia_note))
+    vic.append(
+        (
+            "activate_nullspace_control",
+            False,
+            "not implemented: true fails every update (vanilla rule l.253-259); its example "
+            "configuration sets true",
+        )
+    )
     body: list[Entry] = [("vic", vic, "")]
     entries = _nested(ns, [("ros__parameters", body, "")])
     how = "Merge into your controller's parameters before it is configured, then ros2 bag play."

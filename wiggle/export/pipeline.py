@@ -52,7 +52,14 @@ from wiggle.export.damping import DampingModel, translational_inertia
 from wiggle.export.frames import PrincipalFrames, track_frames
 from wiggle.export.resample import Samples, resample, time_scaled, with_ramp_in
 from wiggle.export.stability import StabilityResult
-from wiggle.export.targets import MAYR_MIN_TIME_CONSTANT_S, TARGETS, Target, get_target
+from wiggle.export.targets import (
+    MAYR_UPDATE_RANGE_HZ,
+    TARGETS,
+    Target,
+    get_target,
+    mayr_filter,
+    mayr_min_time_constant_s,
+)
 from wiggle.files.profile import Profile
 from wiggle.limits import MAX_RATE_HZ
 from wiggle.method.spd import symmetrise
@@ -171,6 +178,9 @@ class ExportOptions:
     ramp_in_s : prepend a ramp this long, s, from the target's initial stiffness (the
         controller's own state when it starts) to the profile's first K, at the first pose
         (0: none; the target must state its initial state).
+    control_rate_hz : the rate the controller is updated at, Hz: the robot's control loop
+        (None: the target's, 1 kHz on a Franka), which per-update filters are computed for
+        (Mayr's ``update_frequency``); not the bag's rate.
     diagonal_only : accept a per-axis projection of K (a diagonal format or layout) that
         drops more than :data:`DIAGONAL_LOSS_TOLERANCE` of it; the loss is recorded.
     at_m : place the trajectory: its first point moves here, m (base frame), the rest with it.
@@ -205,6 +215,7 @@ class ExportOptions:
     robot_inertia: RobotInertia | None = field(default=None, compare=False)
     diagonal_only: bool = False
     ramp_in_s: float = 0.0
+    control_rate_hz: float | None = None
 
     def __post_init__(self) -> None:
         if self.format not in FORMATS:
@@ -296,14 +307,32 @@ class ExportOptions:
             math.isfinite(self.filter_time_constant_s) and self.filter_time_constant_s >= 0
         ):
             raise ValueError("--filter-time-constant: must be a number >= 0 (0: no filter)")
+        if self.control_rate_hz is not None:
+            rate = self.control_rate_hz
+            if not (math.isfinite(rate) and 10.0 <= rate <= 1e5):
+                raise ValueError(f"--control-rate: expected 10 to 1e5 Hz, got {rate:g}")
+            fixed = TARGETS[self.target].rate_hz
+            if self.target not in ("mayr", "generic") and fixed is not None and rate != fixed:
+                raise ValueError(
+                    f"--control-rate: the {self.target} target runs at {fixed:g} Hz (its filter "
+                    "is per tick of that loop); leave --control-rate out"
+                )
+            lo, hi = MAYR_UPDATE_RANGE_HZ
+            if self.target == "mayr" and self.ros == 2 and not lo <= rate <= hi:
+                raise ValueError(
+                    f"--control-rate: Mayr's ROS 2 controller takes update_frequency in "
+                    f"[{lo:g}, {hi:g}] Hz (its parameters file), got {rate:g}"
+                )
         if (
             self.target == "mayr"
             and self.filter_time_constant_s
-            and self.filter_time_constant_s < MAYR_MIN_TIME_CONSTANT_S
+            and self.filter_time_constant_s < mayr_min_time_constant_s(self.control_rate)
         ):
+            shortest = mayr_min_time_constant_s(self.control_rate)
             raise ValueError(
                 f"--filter-time-constant: Mayr's filter caps its share at 0.999999 per second, "
-                f"so its time constant is at least {MAYR_MIN_TIME_CONSTANT_S:.3f} s (or 0: none)"
+                f"so its time constant is at least {shortest:.4f} s at "
+                f"{self.control_rate:g} Hz (or 0: none)"
             )
         if not (math.isfinite(self.ramp_in_s) and 0.0 <= self.ramp_in_s <= 60.0):
             raise ValueError(f"--ramp-in: expected 0-60 s, got {self.ramp_in_s:g}")
@@ -318,6 +347,14 @@ class ExportOptions:
                 f"--ramp-in: the {self.target} target states no initial stiffness to ramp from "
                 f"(targets that do: {stated})"
             )
+
+    @property
+    def control_rate(self) -> float:
+        """The controller's update rate, Hz: ``control_rate_hz``, else the target's, else
+        1 kHz (a Franka's loop)."""
+        if self.control_rate_hz is not None:
+            return float(self.control_rate_hz)
+        return float(TARGETS[self.target].rate_hz or 1000.0)
 
     @property
     def ros(self) -> int | None:
@@ -722,7 +759,11 @@ def prepare(profile: Profile, options: ExportOptions) -> Prepared:
             )
         k_start = target.initial_stiffness_n_per_m * np.eye(3)  # type: ignore[operator]
         s = with_ramp_in(s, options.ramp_in_s, output_rate, k_start)
-    if target.rate_hz is not None and abs(output_rate - target.rate_hz) > 1e-6 * target.rate_hz:
+    if (
+        target.command_filter is None
+        and target.rate_hz is not None
+        and abs(output_rate - target.rate_hz) > 1e-6 * target.rate_hz
+    ):
         warnings.append(
             f"output at {output_rate:g} Hz, {target.name} usually runs at {target.rate_hz:g} Hz "
             f"(--rate {target.rate_hz:g}, or interpolate on the robot)"
@@ -813,11 +854,14 @@ def prepare(profile: Profile, options: ExportOptions) -> Prepared:
     stability = None
     executed = None
     command_filter = target.command_filter
+    if target.name == "mayr":
+        command_filter = mayr_filter(options.control_rate)  # per update, at the loop's rate
     if options.filter_time_constant_s is not None:
         command_filter = CommandFilter.from_time_constant(
             options.filter_time_constant_s,
-            command_filter.tick_hz if command_filter is not None else 1000.0,
-            f"--filter-time-constant {options.filter_time_constant_s:g} s",
+            options.control_rate,
+            f"--filter-time-constant {options.filter_time_constant_s:g} s at the controller's "
+            f"{options.control_rate:g} Hz",
         )
         if options.filter_time_constant_s == 0:
             command_filter = None

@@ -104,24 +104,43 @@ FRANKA_EXAMPLE_FILTER = CommandFilter(
 #: Mayr's filter as the controller configuration beside a bag sets it (``filtering/stiffness``
 #: and ``filtering/pose``): the shipped 0.1 per second is a 9.5 s time constant, under which a
 #: profile of seconds is barely executed. Its formula caps the share at 0.999999 per second
-#: (``filterStep``), so τ cannot go below about 0.072 s (:data:`MAYR_MIN_TIME_CONSTANT_S`).
+#: (``filterStep``), so τ cannot go below about 0.072 s (:func:`mayr_min_time_constant_s`).
 MAYR_FILTER_TIME_CONSTANT_S = 0.1
-MAYR_UPDATE_HZ = 500.0
-MAYR_FILTER = CommandFilter.from_time_constant(
-    MAYR_FILTER_TIME_CONSTANT_S,
-    MAYR_UPDATE_HZ,
-    "matthias-mayr/Cartesian-Impedance-Controller filtering/stiffness and filtering/pose as the "
-    "controller configuration written beside the bag sets them (tau 0.1 s at update_frequency "
-    "500 Hz; the shipped 0.1/s is tau 9.49 s, ros1 3c6b616 ros.cpp l.172-177); "
-    "cartesian_impedance_controller.cpp l.37-53 the filter",
-)
-#: Its filterStep takes min(p, 0.999999): kappa >= -1 / ln(1e-6), the largest step per tick
-#: 1 / (kappa f + 1), and the shortest time constant -1 / (f ln(1 - step)) (about 0.0734 s at
-#: 500 Hz; slightly more than kappa, by half a tick).
-_MAYR_KAPPA_MIN = -1.0 / math.log(1.0 - 0.999999)
-MAYR_MIN_TIME_CONSTANT_S = -1.0 / (
-    MAYR_UPDATE_HZ * math.log1p(-1.0 / (_MAYR_KAPPA_MIN * MAYR_UPDATE_HZ + 1.0))
-)
+#: The rate Mayr's controller is updated at on a Franka: the robot's 1 kHz control loop (the
+#: controller manager calls ``update()`` each tick). Its filters are per update, computed for
+#: the configured ``update_frequency`` (ros1 3c6b616 ros.cpp l.173 reads it, default 500;
+#: the core's ``filterStep`` l.49-53 uses it, not the measured period, ros.cpp l.225), so the
+#: configuration written beside a bag sets it to the loop's rate, not the bag's. ROS 2 bounds
+#: it to [200, 1000] Hz (master b2a6137 src/cartesian_impedance_controller_parameters.yaml
+#: l.13-18).
+MAYR_UPDATE_HZ = 1000.0
+MAYR_UPDATE_RANGE_HZ = (200.0, 1000.0)
+
+
+def mayr_filter(update_hz: float = MAYR_UPDATE_HZ) -> CommandFilter:
+    """Mayr's filter at ``update_hz`` with the configuration's time constant."""
+    return CommandFilter.from_time_constant(
+        MAYR_FILTER_TIME_CONSTANT_S,
+        update_hz,
+        "matthias-mayr/Cartesian-Impedance-Controller filtering/stiffness and filtering/pose "
+        f"as the controller configuration written beside the bag sets them (tau 0.1 s at "
+        f"update_frequency {update_hz:g} Hz, the robot's control rate; the shipped 0.1/s is "
+        "tau 9.49 s, ros1 3c6b616 ros.cpp l.172-177); cartesian_impedance_controller.cpp "
+        "l.37-53 the filter",
+    )
+
+
+def mayr_min_time_constant_s(update_hz: float = MAYR_UPDATE_HZ) -> float:
+    """Mayr's shortest filter time constant at ``update_hz``, s: its filterStep takes
+    min(p, 0.999999), so kappa >= -1 / ln(1e-6), the largest step per update
+    1 / (kappa f + 1), and the shortest time constant -1 / (f ln(1 - step)) (about 0.0729 s at
+    1 kHz; slightly more than kappa, by half an update)."""
+    kappa_min = -1.0 / math.log(1.0 - 0.999999)
+    return -1.0 / (update_hz * math.log1p(-1.0 / (kappa_min * update_hz + 1.0)))
+
+
+MAYR_FILTER = mayr_filter()
+MAYR_MIN_TIME_CONSTANT_S = mayr_min_time_constant_s()
 
 TARGETS: dict[str, Target] = {
     "generic": Target(
@@ -218,7 +237,7 @@ TARGETS: dict[str, Target] = {
         k_max_n_per_m=1500.0,
         k_rot_min=0.0,
         k_rot_max=100.0,
-        rate_hz=500.0,
+        rate_hz=MAYR_UPDATE_HZ,
         diagonal_only=True,
         command_filter=MAYR_FILTER,
         initial_stiffness_n_per_m=200.0,
@@ -232,8 +251,9 @@ TARGETS: dict[str, Target] = {
             "cartesian_impedance_controller/cartesian_impedance_controller_ros.h l.299-307: "
             "hard limits on input, translation [0, 1500] N/m, rotation [0, 100] Nm/rad "
             "(ROS 2 master b2a6137 parameters: [0, 2000] / [0, 300], topics unbounded)",
-            "ros.cpp l.172-177: update_frequency 500 Hz; filtering/stiffness and /pose as the "
-            "controller configuration beside the bag sets them (tau 0.1 s)",
+            "ros.cpp l.172-177: update_frequency (default 500 Hz; set to the robot's 1 kHz "
+            "control rate beside the bag), filtering/stiffness and /pose as the controller "
+            "configuration beside the bag sets them (tau 0.1 s)",
         ),
     ),
     "icube": Target(
