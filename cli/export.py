@@ -132,6 +132,13 @@ def export(
         metavar="HZ",
         show_default=False,
     ),
+    isotropic: bool = typer.Option(
+        False,
+        "--isotropic",
+        rich_help_panel="Controller",
+        help="Accept the franka layout's one isotropic stiffness where it drops more than 5 % "
+        "of K.",
+    ),
     diagonal_only: bool = typer.Option(
         False,
         "--diagonal-only",
@@ -268,6 +275,7 @@ def export(
             damping=model,
             target=None if target is None else target.value,
             diagonal_only=diagonal_only,
+            isotropic=isotropic,
             ramp_in_s=ramp_in,
             control_rate_hz=control_rate,
             rotational_stiffness=rotational_stiffness,

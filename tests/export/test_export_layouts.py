@@ -712,7 +712,7 @@ def test_every_bag_has_the_controller_configuration_its_sidecar_assumes(posed, t
         ),
         "icube": ("--layout", "icube"),
         "icube_robot": ("--layout", "icube", "--robot", "panda", "--at", "0.5,0.1,0.4"),
-        "franka.bag": ("--layout", "franka", "--clamp", "--diagonal-only"),
+        "franka.bag": ("--layout", "franka", "--clamp", "--diagonal-only", "--isotropic"),
         "own": ("--layout", "wiggle", "--namespace", "/my/ctrl"),
     }
     for name, args in bags.items():
@@ -780,6 +780,57 @@ def test_every_bag_has_the_controller_configuration_its_sidecar_assumes(posed, t
     )
     own = load["own"]["wiggle"]
     assert own["topics"]["stiffness"] == "/my/ctrl/stiffness"
+
+
+def test_franka_s_one_isotropic_stiffness_is_refused_or_accepted_with_its_loss(posed, tmp_path):
+    """franka_ros's example controller holds one k I: a profile it cannot execute is refused
+    with the share of K lost and the option that accepts it; --isotropic records the loss.
+    The share by hand: k = the median of the mean principal K (within [0, 400] N/m),
+    ||K - k I||_F / ||K||_F, after the clamp to franka's [0, 400] per axis."""
+    from wiggle.files.profile import ProfileInfo, ProfileWriter
+
+    # K within franka's [0, 400] and far from isotropic: diag(100, 250, 380) N/m
+    n = 200
+    params = Params()
+    k = np.tile(np.diag([100.0, 250.0, 380.0]), (n, 1, 1))
+    src = tmp_path / "aniso.h5"
+    info = ProfileInfo("crafted", "0" * 64, 100.0, params.method.window_samples(), params.to_dict())
+    w = ProfileWriter(src, info, orientation=True)
+    w.append(
+        t=np.arange(n) / 100.0,
+        position=np.tile([0.5, 0.0, 0.4], (n, 1)),
+        stiffness=k,
+        axes=np.tile([0.3, 0.2, 0.1], (n, 1)),
+        rotation=np.tile([0.0, 0.0, 0.0, 1.0], (n, 1)),
+        valid=np.ones(n, dtype=bool),
+        haptic_stiffness=k / 100.0,
+        orientation=np.tile(FLANGE_DOWN, (n, 1)),
+    )
+    w.finish([], None)
+    common = ("--layout", "franka", "--ros", "1", "--clamp", "--diagonal-only")
+    res = invoke(src, "-o", tmp_path / "f.bag", *common)
+    assert res.exit_code == 1
+    line = " ".join(str(res.exception).split())
+    assert "one isotropic stiffness" in line and "--isotropic" in line
+    assert not (tmp_path / "f.bag").exists()
+    res = invoke(src, "-o", tmp_path / "f.bag", *common, "--isotropic")
+    assert res.exit_code == 0, res.output
+    meta = json.loads((tmp_path / "f.bag.meta.json").read_text())
+    iso = meta["bag"]["isotropic"]
+    assert iso["accepted_with_isotropic"] is True
+    # by hand: k = (100 + 250 + 380) / 3, the loss ||diag(100, 250, 380) - k I|| / ||K||
+    k_iso = (100.0 + 250.0 + 380.0) / 3.0
+    loss = np.linalg.norm(np.array([100.0, 250.0, 380.0]) - k_iso) / np.linalg.norm(
+        [100.0, 250.0, 380.0]
+    )
+    assert iso["stiffness_n_per_m"] == pytest.approx(k_iso, rel=1e-12)
+    assert iso["lost_share_max"] == pytest.approx(loss, rel=1e-9)
+    assert f"{loss:.1%}" in line
+    yaml_text = (tmp_path / "f.bag.controller.yaml").read_text()
+    assert f"translational_stiffness: {k_iso!r}" in yaml_text
+    # only where one isotropic stiffness is what the controller holds
+    res = invoke(posed, "-o", tmp_path / "m", "--layout", "mayr", "--isotropic")
+    assert res.exit_code == 2 and "--layout franka" in " ".join(res.output.split())
 
 
 def test_a_bag_export_refuses_to_overwrite_its_controller_configuration(posed, tmp_path):

@@ -181,6 +181,9 @@ class ExportOptions:
     control_rate_hz : the rate the controller is updated at, Hz: the robot's control loop
         (None: the target's, 1 kHz on a Franka), which per-update filters are computed for
         (Mayr's ``update_frequency``); not the bag's rate.
+    isotropic : accept the franka layout's one isotropic stiffness (franka_ros's example
+        controller takes no other) where it drops more than :data:`DIAGONAL_LOSS_TOLERANCE`
+        of K; the loss is recorded.
     diagonal_only : accept a per-axis projection of K (a diagonal format or layout) that
         drops more than :data:`DIAGONAL_LOSS_TOLERANCE` of it; the loss is recorded.
     at_m : place the trajectory: its first point moves here, m (base frame), the rest with it.
@@ -214,6 +217,7 @@ class ExportOptions:
     at_m: tuple[float, float, float] | None = None
     robot_inertia: RobotInertia | None = field(default=None, compare=False)
     diagonal_only: bool = False
+    isotropic: bool = False
     ramp_in_s: float = 0.0
     control_rate_hz: float | None = None
 
@@ -307,6 +311,11 @@ class ExportOptions:
             math.isfinite(self.filter_time_constant_s) and self.filter_time_constant_s >= 0
         ):
             raise ValueError("--filter-time-constant: must be a number >= 0 (0: no filter)")
+        if self.isotropic and not (self.format in BAG_FORMATS and self.layout == "franka"):
+            raise ValueError(
+                "--isotropic: only the franka layout holds one isotropic stiffness "
+                "(--layout franka)"
+            )
         if self.control_rate_hz is not None:
             rate = self.control_rate_hz
             if not (math.isfinite(rate) and 10.0 <= rate <= 1e5):
@@ -534,6 +543,14 @@ def offdiagonal_share(k: np.ndarray) -> np.ndarray:
     )
 
 
+def isotropic_loss_share(k: np.ndarray, k_iso: float) -> np.ndarray:
+    """``‖K − k_iso I‖_F / ‖K‖_F`` per sample (N,): the share of K (N, 3, 3) N/m that one
+    isotropic stiffness ``k_iso`` N/m does not execute."""
+    k = np.asarray(k, dtype=float)
+    rest = k - k_iso * np.eye(3)
+    return np.linalg.norm(rest, axis=(1, 2)) / np.maximum(np.linalg.norm(k, axis=(1, 2)), 1e-300)
+
+
 def principal_axis_offset_deg(k: np.ndarray) -> np.ndarray:
     """Per (N, 3, 3) matrix, the largest angle between a principal axis of K and the base
     axis nearest it, degrees (N,): what a per-axis controller turns the ellipsoid by.
@@ -632,6 +649,30 @@ def _option_checks(
                 options.diagonal_only or not lost.any(),
                 f"the diagonal drops up to {offdiag.max(initial=0.0):.1%} of K (principal axes "
                 f"{angle:.1f} deg off the axes there)" + (f": {way_out}" if lost.any() else ""),
+                sample_spans(t, lost),
+            )
+        )
+    if options.ros is not None and options.layout == "franka":
+        # franka_ros's example controller takes one translational stiffness, k I, through
+        # dynamic_reconfigure (compliance_param.cfg l.8-10; the damping 2 sqrt(k) I, .cpp
+        # l.214-229): what K loses to the value the configuration beside the bag sets.
+        from wiggle.export.controller_config import franka_isotropic_stiffness
+
+        k_iso = franka_isotropic_stiffness(k)
+        share = isotropic_loss_share(k, k_iso)
+        lost = share > DIAGONAL_LOSS_TOLERANCE
+        way_out = (
+            "accepted with --isotropic"
+            if options.isotropic
+            else "give --isotropic to accept it, or a layout that streams the stiffness "
+            "(--layout mayr, icube, wiggle)"
+        )
+        checks.append(
+            Check(
+                f"one isotropic stiffness loses at most {DIAGONAL_LOSS_TOLERANCE:.0%} of K",
+                options.isotropic or not lost.any(),
+                f"franka's example controller holds {k_iso:.4g} N/m along every axis: it drops "
+                f"up to {share.max(initial=0.0):.1%} of K" + (f": {way_out}" if lost.any() else ""),
                 sample_spans(t, lost),
             )
         )

@@ -236,6 +236,21 @@ def _bag_block(prepared: Prepared) -> dict[str, Any]:
         block["principal_axis_offset_deg_max"] = float(prepared.axis_offset_deg.max(initial=0.0))
         block["accepted_with_diagonal_only"] = o.diagonal_only
     s = prepared.samples
+    if o.layout == "franka":
+        from wiggle.export.controller_config import franka_isotropic_stiffness
+        from wiggle.export.pipeline import isotropic_loss_share
+
+        k_iso = franka_isotropic_stiffness(s.stiffness)
+        share = isotropic_loss_share(s.stiffness, k_iso)
+        block["isotropic"] = {
+            "stiffness_n_per_m": k_iso,
+            "rule": "the controller takes one translational stiffness k I (dynamic_reconfigure); "
+            "k = the median over the profile of the mean principal stiffness, within [0, 400]",
+            "lost_share_max": float(share.max(initial=0.0)),
+            "lost_share_mean": float(share.mean()) if len(share) else 0.0,
+            "measure": "||K - k I||_F / ||K||_F per sample",
+            "accepted_with_isotropic": o.isotropic,
+        }
     if o.layout == "mayr":
         f = damping_factors(s.stiffness, prepared.damping)
         block["damping_factors"] = {
