@@ -132,6 +132,15 @@ def export(
         metavar="HZ",
         show_default=False,
     ),
+    hold: float | None = typer.Option(
+        None,
+        "--hold",
+        rich_help_panel="Controller",
+        help="Hold the last pose and stiffness S seconds at the end \\[default: 2 for a bag, "
+        "0 for files].",
+        metavar="S",
+        show_default=False,
+    ),
     isotropic: bool = typer.Option(
         False,
         "--isotropic",
@@ -276,6 +285,7 @@ def export(
             target=None if target is None else target.value,
             diagonal_only=diagonal_only,
             isotropic=isotropic,
+            hold_s=hold,
             ramp_in_s=ramp_in,
             control_rate_hz=control_rate,
             rotational_stiffness=rotational_stiffness,

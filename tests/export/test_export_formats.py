@@ -191,6 +191,8 @@ def test_rosbag2_read_back(smooth, tmp_path):
 
     bag = tmp_path / "bag"
     res = invoke(
+        "--hold",
+        "0",  # one message per sample: the hold is tested on its own
         smooth,
         "-o",
         bag,

@@ -119,6 +119,8 @@ def posed(tmp_path_factory):
 def test_mayr_ros2(posed, tmp_path):
     bag = tmp_path / "mayr"
     res = invoke(
+        "--hold",
+        "0",  # one message per sample: the hold is tested on its own
         posed,
         "-o",
         bag,
@@ -191,6 +193,8 @@ def test_mayr_ros2(posed, tmp_path):
 def test_mayr_ros1_bag_file(posed, tmp_path):
     bag = tmp_path / "mayr.bag"
     res = invoke(
+        "--hold",
+        "0",  # one message per sample: the hold is tested on its own
         posed,
         "-o",
         bag,
@@ -223,6 +227,8 @@ def test_mayr_ros1_bag_file(posed, tmp_path):
 def test_icube_full_matrices(posed, tmp_path):
     bag = tmp_path / "icube"
     res = invoke(
+        "--hold",
+        "0",  # one message per sample: the hold is tested on its own
         posed,
         "-o",
         bag,
@@ -255,10 +261,14 @@ def test_icube_full_matrices(posed, tmp_path):
         ] == prof.position[i].tolist()
         assert quat(point.pose.orientation).tolist() == prof.orientation[i].tolist()
         # the reference moves 0.02 m/s along x and turns 0.6 rad about z in 3.99 s: its twist,
-        # which the controller's damping compares with the robot's
+        # which the controller's damping compares with the robot's; the last message, which
+        # the controller latches, stands still
         v, w = point.velocity.linear, point.velocity.angular
-        np.testing.assert_allclose([v.x, v.y, v.z], [0.02, 0.0, 0.0], atol=1e-9)
-        np.testing.assert_allclose([w.x, w.y, w.z], [0.0, 0.0, 0.6 / 3.99], atol=1e-6)
+        last = i == len(msgs) - 1
+        np.testing.assert_allclose([v.x, v.y, v.z], [0.0 if last else 0.02, 0.0, 0.0], atol=1e-9)
+        np.testing.assert_allclose(
+            [w.x, w.y, w.z], [0.0, 0.0, 0.0 if last else 0.6 / 3.99], atol=1e-6
+        )
         a = point.acceleration
         assert max(abs(a.linear.x), abs(a.angular.z)) < 1e-6 and point.wrench.force.z == 0.0
         k6 = comp.stiffness.data.reshape(6, 6)
@@ -276,7 +286,17 @@ def test_icube_full_matrices(posed, tmp_path):
 
 def test_icube_in_the_end_effector_frame(posed, tmp_path):
     bag = tmp_path / "icube_ee"
-    res = invoke(posed, "-o", bag, "--layout", "icube", "--stiffness-frame", "ee")
+    res = invoke(
+        "--hold",
+        "0",  # one message per sample: the hold is tested on its own
+        posed,
+        "-o",
+        bag,
+        "--layout",
+        "icube",
+        "--stiffness-frame",
+        "ee",
+    )
     assert res.exit_code == 0, res.output
     prof = read_profile(posed)
     got, _ = read_bag(bag)
@@ -317,7 +337,17 @@ def test_franka_equilibrium_pose_and_what_cannot_be_streamed(posed, tmp_path):
 def test_start_time_stamps(posed, tmp_path):
     prof = read_profile(posed)
     iso = "2026-12-01T10:00:00+01:00"
-    res = invoke(posed, "-o", tmp_path / "b", "--start-time", iso, "--orientation", "0,0,0,1")
+    res = invoke(
+        "--hold",
+        "0",  # one message per sample: the hold is tested on its own
+        posed,
+        "-o",
+        tmp_path / "b",
+        "--start-time",
+        iso,
+        "--orientation",
+        "0,0,0,1",
+    )
     assert res.exit_code == 0, res.output
     got, _ = read_bag(tmp_path / "b")
     stamps = np.array([s for s, _ in got["/wiggle/equilibrium_pose"]])
@@ -566,7 +596,8 @@ def test_real_ros1_finds_nothing_to_migrate_and_plays_every_message(posed, tmp_p
     }
     for name, args in bags.items():
         res = invoke(
-            posed, "-o", tmp_path / f"{name}.bag", *args, "--start-time", "2026-12-21T12:00:00"
+            *(posed, "-o", tmp_path / f"{name}.bag", *args, "--start-time", "2026-12-21T12:00:00"),
+            *("--hold", "0"),  # one message per sample: compared with the profile below
         )
         assert res.exit_code == 0, res.output
         check = subprocess.run(
@@ -831,6 +862,44 @@ def test_franka_s_one_isotropic_stiffness_is_refused_or_accepted_with_its_loss(p
     # only where one isotropic stiffness is what the controller holds
     res = invoke(posed, "-o", tmp_path / "m", "--layout", "mayr", "--isotropic")
     assert res.exit_code == 2 and "--layout franka" in " ".join(res.output.split())
+
+
+def test_a_bag_ends_standing_still_on_its_last_pose(posed, tmp_path):
+    """A controller latches the last message: by default a bag holds the profile's last
+    pose and K for 2 s after it, the reference's twist zero from the last profile sample
+    on (ICube's law damps the twist error), at the bag's rate; --hold 0 ends at once, still
+    with a zero twist; files hold nothing unless asked."""
+    res = invoke(posed, "-o", tmp_path / "held", "--layout", "icube", "--rate", "100")
+    assert res.exit_code == 0, res.output
+    prof = read_profile(posed)
+    got, _ = read_bag(tmp_path / "held")
+    (msgs,) = got.values()
+    n = len(prof.t)
+    assert len(msgs) == n + 200  # 2 s at 100 Hz
+    meta = json.loads((tmp_path / "held" / "wiggle.meta.json").read_text())
+    assert meta["hold"] == {**meta["hold"], "duration_s": 2.0, "samples": 200}
+    stamps = np.array([stamp for stamp, _ in msgs])
+    np.testing.assert_allclose(np.diff(stamps[n - 1 :]), 1e7)  # 10 ms apart, after the last
+    for _, m in msgs[n:]:
+        (point,) = m.cartesian_trajectory_points
+        (comp,) = m.compliance_at_points
+        p = point.pose.position
+        assert [p.x, p.y, p.z] == prof.position[-1].tolist()
+        assert quat(point.pose.orientation).tolist() == prof.orientation[-1].tolist()
+        v, w = point.velocity.linear, point.velocity.angular
+        assert [v.x, v.y, v.z, w.x, w.y, w.z] == [0.0] * 6
+        np.testing.assert_allclose(comp.stiffness.data.reshape(6, 6)[:3, :3], prof.stiffness[-1])
+    res = invoke(posed, "-o", tmp_path / "now", "--layout", "icube", "--hold", "0")
+    assert res.exit_code == 0, res.output
+    got, _ = read_bag(tmp_path / "now")
+    (msgs,) = got.values()
+    assert len(msgs) == n
+    (point,) = msgs[-1][1].cartesian_trajectory_points
+    assert point.velocity.linear.x == 0.0 and point.velocity.angular.z == 0.0
+    res = invoke(posed, "-o", tmp_path / "m.csv", "--format", "matrix")
+    assert res.exit_code == 0 and len((tmp_path / "m.csv").read_text().splitlines()) == n + 1
+    res = invoke(posed, "-o", tmp_path / "x", "--hold", "-1")
+    assert res.exit_code == 2 and "--hold" in res.output
 
 
 def test_a_bag_export_refuses_to_overwrite_its_controller_configuration(posed, tmp_path):

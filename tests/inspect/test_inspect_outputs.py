@@ -129,6 +129,12 @@ def test_ros2_bag_directory(study, wiggle):
     with h5py.File(study / "profile.h5") as f:
         n = len(f["t"])
         span = float(f["t"][-1] - f["t"][0])
+    # the bag ends with its last sample held (export's --hold, 2 s by default)
+    meta = json.loads((study / "bag" / "wiggle.meta.json").read_text())
+    held = meta["hold"]["samples"]
+    assert held > 0
+    n += held
+    span += held / meta["time"]["output_rate_hz"]
     res = wiggle("inspect", study / "bag")
     assert res.returncode == 0, res.stderr
     o = res.stdout

@@ -326,7 +326,7 @@ def test_the_full_damping_reaches_the_wiggle_bag_and_back(tmp_path):
 
     path = constant(tmp_path / "p.h5", rot_z(0.4) @ np.diag([250.0, 500.0, 800.0]) @ rot_z(0.4).T)
     inertia = InertiaAlongPath(load_arm("panda"))
-    bag = export(path, tmp_path / "b", layout="wiggle", robot_inertia=inertia)
+    bag = export(path, tmp_path / "b", layout="wiggle", robot_inertia=inertia, hold_s=0.0)
     export(path, tmp_path / "e.npz", robot_inertia=inertia)
     with np.load(tmp_path / "e.npz") as z:
         d6, d = z["damping_6x6"], z["damping"]

@@ -217,6 +217,7 @@ def bag_samples(prepared: Prepared, k: np.ndarray, d: np.ndarray) -> BagSamples:
     if o.layout == "icube":
         # Its law damps ẋ_ref - ẋ: the reference's own motion, or the damping drags on it.
         twist, accel = reference_motion(s.t, s.position, s.orientation)
+        twist[-1] = accel[-1] = 0.0  # the last message is latched: it must stand still
     return BagSamples(
         twist=twist,
         accel=accel,

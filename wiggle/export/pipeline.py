@@ -50,7 +50,7 @@ from wiggle.export.clamp import ClampReport, clamp_profile
 from wiggle.export.command_filter import CommandFilter, executed_damping_ratio, filtered
 from wiggle.export.damping import DampingModel, translational_inertia
 from wiggle.export.frames import PrincipalFrames, track_frames
-from wiggle.export.resample import Samples, resample, time_scaled, with_ramp_in
+from wiggle.export.resample import Samples, resample, time_scaled, with_hold, with_ramp_in
 from wiggle.export.stability import StabilityResult
 from wiggle.export.targets import (
     MAYR_UPDATE_RANGE_HZ,
@@ -88,6 +88,9 @@ POSE_FORMATS = BAG_FORMATS
 #: The output suffix each format writes ("" = a directory, the ROS 2 bag).
 SUFFIXES = {"matrix": ".csv", "principal": ".csv", "diagonal": ".csv", "json": ".json"}
 SUFFIXES |= {"npz": ".npz", "rosbag2": "", "rosbag1": ".bag"}
+#: How long a bag holds its last pose and stiffness, s: a controller latches the last
+#: message, so the bag ends with the arm standing still there (the reference's twist zero).
+BAG_HOLD_S = 2.0
 #: The executed damping ratio may fall this far (relative) below the requested one.
 DAMPING_RATIO_RTOL = 0.05
 #: Suffixes wiggle knows: an output ending in one of these must be what the format writes.
@@ -181,6 +184,8 @@ class ExportOptions:
     control_rate_hz : the rate the controller is updated at, Hz: the robot's control loop
         (None: the target's, 1 kHz on a Franka), which per-update filters are computed for
         (Mayr's ``update_frequency``); not the bag's rate.
+    hold_s : append the last sample held this long, s (None: :data:`BAG_HOLD_S` for a bag,
+        where a controller latches the last message and must end standing still, else 0).
     isotropic : accept the franka layout's one isotropic stiffness (franka_ros's example
         controller takes no other) where it drops more than :data:`DIAGONAL_LOSS_TOLERANCE`
         of K; the loss is recorded.
@@ -219,6 +224,7 @@ class ExportOptions:
     diagonal_only: bool = False
     isotropic: bool = False
     ramp_in_s: float = 0.0
+    hold_s: float | None = None
     control_rate_hz: float | None = None
 
     def __post_init__(self) -> None:
@@ -343,6 +349,10 @@ class ExportOptions:
                 f"so its time constant is at least {shortest:.4f} s at "
                 f"{self.control_rate:g} Hz (or 0: none)"
             )
+        if self.hold_s is not None and not (
+            math.isfinite(self.hold_s) and 0.0 <= self.hold_s <= 60.0
+        ):
+            raise ValueError(f"--hold: expected 0-60 s, got {self.hold_s:g}")
         if not (math.isfinite(self.ramp_in_s) and 0.0 <= self.ramp_in_s <= 60.0):
             raise ValueError(f"--ramp-in: expected 0-60 s, got {self.ramp_in_s:g}")
         if self.ramp_in_s and self.start_time == "0":
@@ -356,6 +366,13 @@ class ExportOptions:
                 f"--ramp-in: the {self.target} target states no initial stiffness to ramp from "
                 f"(targets that do: {stated})"
             )
+
+    @property
+    def hold(self) -> float:
+        """How long the last sample is held at the end, s."""
+        if self.hold_s is not None:
+            return float(self.hold_s)
+        return BAG_HOLD_S if self.format in BAG_FORMATS else 0.0
 
     @property
     def control_rate(self) -> float:
@@ -800,6 +817,12 @@ def prepare(profile: Profile, options: ExportOptions) -> Prepared:
             )
         k_start = target.initial_stiffness_n_per_m * np.eye(3)  # type: ignore[operator]
         s = with_ramp_in(s, options.ramp_in_s, output_rate, k_start)
+    if options.hold > 0:
+        if not output_rate > 0:
+            raise InputError(
+                path, "--hold needs a sample rate: the profile states none, give --rate HZ"
+            )
+        s = with_hold(s, options.hold, output_rate)
     if (
         target.command_filter is None
         and target.rate_hz is not None

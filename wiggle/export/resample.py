@@ -116,6 +116,25 @@ def with_ramp_in(s: Samples, duration_s: float, rate_hz: float, k_start: np.ndar
     )
 
 
+def with_hold(s: Samples, duration_s: float, rate_hz: float) -> Samples:
+    """``s`` with its last sample held ``duration_s`` s at ``rate_hz`` after it: the same
+    pose, K and orientation at the times just after ``s.t[-1]``, so a controller that latches
+    the last message ends standing still there (its reference's twist zero). The held
+    samples copy no source sample (``source_index`` -1) and are valid."""
+    n = max(1, math.ceil(duration_s * rate_hz - HIT_TOL))
+    t = s.t[-1] + (1 + np.arange(n)) / rate_hz
+    last = lambda a: np.repeat(a[-1:], n, axis=0)  # noqa: E731
+    return Samples(
+        np.concatenate([s.t, t]),
+        np.concatenate([s.position, last(s.position)]),
+        np.concatenate([s.stiffness, last(s.stiffness)]),
+        np.concatenate([s.haptic_stiffness, last(s.haptic_stiffness)]),
+        np.concatenate([s.valid, np.ones(n, dtype=bool)]),
+        np.concatenate([s.source_index, np.full(n, -1)]),
+        None if s.orientation is None else np.concatenate([s.orientation, last(s.orientation)]),
+    )
+
+
 def output_grid(t: np.ndarray, rate_hz: float) -> np.ndarray:
     """``t_0 + k / rate_hz`` for every ``k`` with the point not after ``t[-1]`` (s)."""
     span = float(t[-1] - t[0])

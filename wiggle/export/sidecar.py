@@ -193,6 +193,16 @@ def build_sidecar(
             "linearly from the controller's initial stiffness to the profile's first K",
             "source": prepared.target.initial_source,
         }
+    if o.hold > 0:
+        index = prepared.samples.source_index
+        held = len(index) - 1 - int(np.flatnonzero(index >= 0)[-1]) if (index >= 0).any() else 0
+        meta["hold"] = {
+            "duration_s": o.hold,
+            "samples": held,
+            "what": "appended after the profile's last sample: its pose and K held, the "
+            "reference's twist zero, so a controller that latches the last message ends "
+            "standing still",
+        }
     if o.ros is not None:
         meta["bag"] = _bag_block(prepared)
     six = meta["damping"].get("damping_6x6")
