@@ -132,6 +132,16 @@ def export(
         metavar="HZ",
         show_default=False,
     ),
+    start: str | None = typer.Option(
+        None,
+        "--from",
+        rich_help_panel="Controller",
+        help="Where the arm stands when the controller starts: ready (Franka's ready pose), "
+        "joints:Q1,...,Q7 (rad) or pose:X,Y,Z,QX,QY,QZ,QW; an approach to the first pose is "
+        "prepended (at most 0.25 m/s and 20 N; the arm of --robot, else panda).",
+        metavar="START",
+        show_default=False,
+    ),
     hold: float | None = typer.Option(
         None,
         "--hold",
@@ -286,6 +296,7 @@ def export(
             diagonal_only=diagonal_only,
             isotropic=isotropic,
             hold_s=hold,
+            approach_from=None if start is None else _approach_start(start, robot),
             ramp_in_s=ramp_in,
             control_rate_hz=control_rate,
             rotational_stiffness=rotational_stiffness,
@@ -310,6 +321,53 @@ def export(
         failed = "; ".join(c.describe() for c in result.report.failed)
         err.print(f"error: {profile}: checks failed: {failed}", markup=False)
         raise SystemExit(1)
+
+
+def _approach_start(spec: str, robot: str | None):  # type: ignore[no-untyped-def]
+    """``--from``: the start pose, by forward kinematics of the arm for joints (MuJoCo, the
+    sim extra, loaded only here)."""
+    import numpy as np
+
+    from wiggle.export.approach import ApproachStart
+
+    if spec.startswith("pose:"):
+        v = comma_floats(spec[5:], "x,y,z,qx,qy,qz,qw", "--from pose:", 7)
+        if not (np.isfinite(v).all() and np.abs(v[:3]).max() <= 10.0):
+            raise typer.BadParameter(
+                "pose: expected finite numbers, the position within 10 m", param_hint="--from"
+            )
+        q = np.asarray(v[3:], dtype=float)
+        if not abs(np.linalg.norm(q) - 1.0) < 1e-6:
+            raise typer.BadParameter(
+                f"pose: the quaternion must have unit norm, got {np.linalg.norm(q):.6g}",
+                param_hint="--from",
+            )
+        return ApproachStart(tuple(v[:3]), tuple(q), f"pose {spec[5:]}")  # type: ignore[arg-type]
+    if spec != "ready" and not spec.startswith("joints:"):
+        raise typer.BadParameter(
+            f"expected ready, joints:Q1,...,Q7 or pose:X,Y,Z,QX,QY,QZ,QW, got {spec!r}",
+            param_hint="--from",
+        )
+    from scipy.spatial.transform import Rotation
+
+    from wiggle.robot.model import load_arm
+
+    arm = load_arm(robot or "panda")
+    if spec == "ready":
+        q, what = arm.ready, "ready: the arm's ready pose"
+    else:
+        q = np.asarray(comma_floats(spec[7:], "q1,...,q7", "--from joints:", 7), dtype=float)
+        what = "joints"
+        if ((q < arm.limits.q_min) | (q > arm.limits.q_max)).any():
+            raise typer.BadParameter("joints: outside the arm's joint limits", param_hint="--from")
+    position, rotation = arm.tool_pose(q)
+    quat = Rotation.from_matrix(rotation).as_quat()
+    joints = ", ".join(f"{v:.4g}" for v in q)
+    return ApproachStart(
+        tuple(float(v) for v in position),  # type: ignore[arg-type]
+        tuple(float(v) for v in quat),  # type: ignore[arg-type]
+        f"{what} [{joints}] rad ({arm.path.name})",
+    )
 
 
 def _robot_inertia(robot: str):  # type: ignore[no-untyped-def]

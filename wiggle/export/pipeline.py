@@ -33,6 +33,7 @@ from typing import Protocol
 import numpy as np
 
 from wiggle.errors import InputError
+from wiggle.export import approach as approach_segment
 from wiggle.export.checks import (
     Bound,
     Check,
@@ -184,6 +185,9 @@ class ExportOptions:
     control_rate_hz : the rate the controller is updated at, Hz: the robot's control loop
         (None: the target's, 1 kHz on a Franka), which per-update filters are computed for
         (Mayr's ``update_frequency``); not the bag's rate.
+    approach_from : where the arm stands when the controller starts: an approach from there
+        to the first pose is prepended (:mod:`wiggle.export.approach`: at most 0.25 m/s and
+        20 N), or None (the export says how far the arm may stand from the first pose).
     hold_s : append the last sample held this long, s (None: :data:`BAG_HOLD_S` for a bag,
         where a controller latches the last message and must end standing still, else 0).
     isotropic : accept the franka layout's one isotropic stiffness (franka_ros's example
@@ -225,6 +229,7 @@ class ExportOptions:
     isotropic: bool = False
     ramp_in_s: float = 0.0
     hold_s: float | None = None
+    approach_from: approach_segment.ApproachStart | None = None
     control_rate_hz: float | None = None
 
     def __post_init__(self) -> None:
@@ -317,6 +322,16 @@ class ExportOptions:
             math.isfinite(self.filter_time_constant_s) and self.filter_time_constant_s >= 0
         ):
             raise ValueError("--filter-time-constant: must be a number >= 0 (0: no filter)")
+        if self.approach_from is not None and self.format not in POSE_FORMATS:
+            raise ValueError(
+                f"--from: the approach moves an equilibrium pose; --format {self.format} sends "
+                "none (export a bag)"
+            )
+        if self.approach_from is not None and self.start_time == "0":
+            raise ValueError(
+                "--from: the approach comes before the profile's first sample, at negative "
+                "times: not with --start-time 0 (the profile's own times)"
+            )
         if self.isotropic and not (self.format in BAG_FORMATS and self.layout == "franka"):
             raise ValueError(
                 "--isotropic: only the franka layout holds one isotropic stiffness "
@@ -537,6 +552,8 @@ class Prepared:
     executed: Executed | None = None
     damping_model: DampingModel | None = None
     damping6: np.ndarray | None = None
+    approach: approach_segment.Approach | None = None
+    approach_samples: int = 0
 
     def in_stiffness_frame(self, a: np.ndarray) -> np.ndarray:
         """(N, 3, 3) or (N, 6, 6) base-frame matrices as written: in the stiffness frame."""
@@ -823,6 +840,18 @@ def prepare(profile: Profile, options: ExportOptions) -> Prepared:
                 path, "--hold needs a sample rate: the profile states none, give --rate HZ"
             )
         s = with_hold(s, options.hold, output_rate)
+    planned = None
+    if options.approach_from is not None:
+        s, planned = _with_approach(s, options, target, model, output_rate, path)
+    elif options.format in POSE_FORMATS and s.orientation is not None:
+        first_k = s.stiffness[0]
+        reach = approach_segment.reach_before_force_n(first_k)
+        warnings.append(
+            f"the first message sets the equilibrium to the first pose: more than "
+            f"{approach_segment.MAX_FORCE_N:g} N if the arm stands more than {reach * 1e3:.0f} "
+            "mm from it (--from ready, joints:Q1,...,Q7 or pose:X,Y,Z,QX,QY,QZ,QW prepends a "
+            "gentle approach)"
+        )
     if (
         target.command_filter is None
         and target.rate_hz is not None
@@ -1000,7 +1029,67 @@ def prepare(profile: Profile, options: ExportOptions) -> Prepared:
         executed=executed,
         damping_model=model,
         damping6=d6,
+        approach=planned,
+        approach_samples=0
+        if planned is None
+        else int(np.ceil(planned.duration_s * output_rate - 1e-9)),
     )
+
+
+def _with_approach(
+    s: Samples,
+    options: ExportOptions,
+    target: Target,
+    model: DampingModel,
+    rate_hz: float,
+    path: Path | None,
+) -> tuple[Samples, approach_segment.Approach]:
+    """``s`` with the approach from ``options.approach_from`` prepended at ``rate_hz``:
+    K held at the controller's initial stiffness (where the target states one) or the first
+    K; its duration from the damping and the inertia the export states (the arm's at both
+    ends of the approach with ``robot_inertia``)."""
+    start = options.approach_from
+    assert start is not None
+    if not rate_hz > 0:
+        raise InputError(
+            path, "--from needs a sample rate: the profile states none, give --rate HZ"
+        )
+    if s.orientation is None:
+        raise InputError(
+            path, "--from: the approach needs the profile's orientation (--orientation)"
+        )
+    k_app = (
+        target.initial_stiffness_n_per_m * np.eye(3)
+        if target.initial_stiffness_n_per_m is not None
+        else s.stiffness[0]
+    )
+    if options.robot_inertia is not None:
+        ends_t = np.array([s.t[0] - 1.0, s.t[0]])
+        ends_p = np.vstack([start.position, s.position[0]])
+        ends_q = np.vstack([start.orientation, s.orientation[0]])
+        six = np.asarray(options.robot_inertia(ends_t, ends_p, ends_q), dtype=float)
+        lam = translational_inertia(six)
+        d = replace(model, inertia_series=lam).damping(np.stack([k_app, k_app]))
+        mass = float(np.linalg.eigvalsh(lam).max())
+    else:
+        d = model.damping(k_app[None])
+        mass = float(np.linalg.eigvalsh(np.asarray(model.inertia, dtype=float)).max())
+    d_max = float(np.linalg.eigvalsh(d).max())
+    planned = approach_segment.plan(start, s.position[0], s.orientation[0], d_max, mass, k_app)
+    n = max(1, math.ceil(planned.duration_s * rate_hz - 1e-9))
+    u = np.arange(n) / n
+    pos, quat = approach_segment.poses(start, s.position[0], s.orientation[0], u)
+    t = s.t[0] - (n - np.arange(n)) / rate_hz
+    out = Samples(
+        np.concatenate([t, s.t]),
+        np.concatenate([pos, s.position]),
+        np.concatenate([np.repeat(k_app[None], n, axis=0), s.stiffness]),
+        np.concatenate([np.repeat(s.haptic_stiffness[:1], n, axis=0), s.haptic_stiffness]),
+        np.concatenate([np.ones(n, dtype=bool), s.valid]),
+        np.concatenate([np.full(n, -1), s.source_index]),
+        np.concatenate([quat, s.orientation]),
+    )
+    return out, planned
 
 
 def to_frame(a: np.ndarray, r: np.ndarray) -> np.ndarray:

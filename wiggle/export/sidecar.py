@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from wiggle import __version__
+from wiggle.export import approach as approach_segment
 from wiggle.export.encodings import COLUMNS, with_orientation
 from wiggle.export.frames import NEAR_EQUAL_RTOL
 from wiggle.export.pipeline import DAMPING_RATIO_RTOL, Prepared
@@ -183,8 +184,35 @@ def build_sidecar(
             "damping_ratio_low": _spans(ex.low_damping_spans),
             "damping_ratio_rtol": DAMPING_RATIO_RTOL,
         }
+    if prepared.approach is not None and o.approach_from is not None:
+        a = prepared.approach
+        meta["approach"] = {
+            "from": o.approach_from.description,
+            "from_position_m": list(o.approach_from.position),
+            "from_orientation_xyzw": list(o.approach_from.orientation),
+            "duration_s": a.duration_s,
+            "samples": prepared.approach_samples,
+            "distance_m": a.distance_m,
+            "turn_rad": a.angle_rad,
+            "peak_speed_m_per_s": a.peak_speed_m_per_s,
+            "peak_turn_rate_rad_per_s": a.peak_turn_rate_rad_per_s,
+            "force_bound_n": a.force_bound_n,
+            "stiffness_n_per_m": a.stiffness_n_per_m.tolist(),
+            "limits": {
+                "speed_m_per_s": approach_segment.MAX_SPEED_M_PER_S,
+                "turn_rate_rad_per_s": approach_segment.MAX_TURN_RATE_RAD_PER_S,
+                "force_n": approach_segment.MAX_FORCE_N,
+            },
+            "what": "prepended before the profile's first sample (and its ramp-in): the "
+            "equilibrium from where the arm stands to the first pose, a straight line and a "
+            "slerp on a minimum-jerk time law, K held at the controller's initial stiffness "
+            "(else the first K); the force bound is d_max v_peak + m_max a_peak, the spring "
+            "dragging the damper and the mass along, with the damping and inertia this "
+            "sidecar states",
+        }
     if o.ramp_in_s:
-        ramp = prepared.samples.source_index[: int(np.argmax(prepared.samples.source_index >= 0))]
+        first = int(np.argmax(prepared.samples.source_index >= 0))
+        ramp = prepared.samples.source_index[prepared.approach_samples : first]
         meta["ramp_in"] = {
             "duration_s": o.ramp_in_s,
             "samples": len(ramp),

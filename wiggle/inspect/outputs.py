@@ -100,6 +100,19 @@ def export_facts(meta: dict[str, Any]) -> Facts:
         if checks.get("margin") is not None:
             verdict += f", margin {_num(checks['margin'])} (negative = stable)"
         facts.append(("checks", verdict))
+    appr = _dict(meta.get("approach"))
+    if appr:
+        facts.append(
+            (
+                "approach",
+                f"from {appr.get('from', '—')}: {_num(appr.get('distance_m'))} m in "
+                f"{_num(appr.get('duration_s'))} s, peak {_num(appr.get('peak_speed_m_per_s'))} "
+                f"m/s, pull at most {_num(appr.get('force_bound_n'))} N",
+            )
+        )
+    hold = _dict(meta.get("hold"))
+    if hold:
+        facts.append(("hold", f"the last pose and K for {_num(hold.get('duration_s'))} s"))
     for key in ("source_file", "source"):
         if isinstance(meta.get(key), str):
             facts.append((key.replace("_", " "), meta[key]))
