@@ -159,3 +159,59 @@ def test_from_ready_starts_where_the_panda_stands_and_inspect_shows_it(tmp_path,
     assert shown.returncode == 0, shown.stderr
     text = " ".join(shown.stdout.split())
     assert "approach" in text and "from ready" in text and "hold" in text
+
+
+@pytest.mark.skipif(
+    __import__("importlib").util.find_spec("mujoco") is None, reason="needs the sim extra"
+)
+def test_mayr_s_executed_damping_ratio_on_the_arm(tmp_path):
+    """With --robot the sidecar states the damping ratio Mayr's law gives on the arm: its
+    per-axis D = f 2 sqrt(K_ii) from the factors the bag sends, on the arm's translational
+    inertia. Independently: the exact poles of Lambda x'' + D x' + K x = 0 (scipy's eig of
+    the state matrix), D from the damping-factor messages read back from the bag."""
+    from scipy.linalg import eig
+    from scipy.spatial.transform import Rotation
+
+    from wiggle.export.damping import translational_inertia
+    from wiggle.robot.inertia import InertiaAlongPath
+    from wiggle.robot.model import load_arm
+
+    k = np.diag([300.0, 500.0, 800.0])
+    pose = np.array([0.45, 0.05, 0.4])
+    src = constant_profile(tmp_path / "p.h5", k, pose)
+    bag = tmp_path / "m.bag"
+    res = invoke(
+        *(src, "-o", bag, "--layout", "mayr", "--ros", "1", "--rate", "100"),
+        *("--robot", "panda", "--hold", "0", "--filter-time-constant", "0"),
+    )
+    assert res.exit_code == 0, res.output
+    stated = json.loads((tmp_path / "m.bag.meta.json").read_text())["bag"]["executed_damping_ratio"]
+    got, _ = read_bag(bag, ros=1)
+    (_, factors), *_ = got["/CartesianImpedance_trajectory_controller/set_damping_factors"]
+    # ROS 1's controller clamps the factors it receives to [0.001, 2] (ros1 3c6b616
+    # cartesian_impedance_controller_ros.h l.306-307, ros.cpp l.348-357): the bag sends
+    # them clamped (the design asks 2.3 along z here), and says so
+    sent = np.array([factors.force.x, factors.force.y, factors.force.z])
+    assert sent.max() == 2.0 and "clamps damping factors" in " ".join(res.output.split())
+    meta = json.loads((tmp_path / "m.bag.meta.json").read_text())
+    assert meta["bag"]["damping_factors"]["max"] > 2.0
+    assert meta["bag"]["damping_factors"]["clamped_samples"] == 300
+    f = np.clip(sent, 0.001, 2.0)
+    d = np.diag(f * 2.0 * np.sqrt(np.diag(k)))
+    # the arm's inertia along the path (as the export's --robot computes it: inverse
+    # kinematics sample by sample), then each sample's exact poles
+    n = 300
+    six = InertiaAlongPath(load_arm("panda"))(
+        np.arange(n) / 100.0,
+        np.tile(pose, (n, 1)),
+        np.tile(Rotation.from_quat(FLANGE_DOWN).as_quat(), (n, 1)),
+    )
+    zetas = []
+    for lam in translational_inertia(six):
+        inv = np.linalg.inv(lam)
+        a = np.block([[np.zeros((3, 3)), np.eye(3)], [-inv @ k, -inv @ d]])
+        poles = eig(a, right=False)
+        zetas.append(np.minimum(-poles.real / np.abs(poles), 1.0).min())
+    assert stated["least_damped_min"] == pytest.approx(min(zetas), abs=1e-9)
+    assert stated["least_damped_max"] == pytest.approx(max(zetas), abs=1e-9)
+    assert stated["least_damped_min"] < 0.95  # a coupled design's diagonal: not critical

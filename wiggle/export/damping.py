@@ -230,3 +230,30 @@ def damping_double_diagonalisation(
         return symmetrise(2.0 * zeta * (chol @ sqrtm_spd(k_hat) @ np.swapaxes(chol, 1, 2)))
     k_hat = congruence(w, stiffness)  # L⁻¹ K L⁻ᵀ
     return symmetrise(2.0 * zeta * (chol @ sqrtm_spd(k_hat) @ chol.T))
+
+
+def least_damped_ratio(
+    stiffness: np.ndarray, damping: np.ndarray, inertia: np.ndarray
+) -> np.ndarray:
+    """The damping ratio of the least-damped mode of ``Λ ẍ + D ẋ + K x = 0``, (N,).
+
+    From the exact poles ``s`` of the state matrix ``[[0, I], [-Λ⁻¹K, -Λ⁻¹D]]`` (numpy's
+    ``eigvals``, stacked): ``ζ = -Re(s) / |s|``, the smallest over the poles (real poles,
+    an overdamped mode, count as 1). Exact for any D, coupled or not.
+
+    Parameters
+    ----------
+    stiffness, damping : (N, 3, 3) K N/m and D N·s/m (base frame).
+    inertia : (N, 3, 3) Λ kg, the translational operational-space inertia.
+    """
+    k = np.asarray(stiffness, dtype=float)
+    d = np.asarray(damping, dtype=float)
+    inv = np.linalg.inv(np.asarray(inertia, dtype=float))
+    n = len(k)
+    a = np.zeros((n, 6, 6))
+    a[:, :3, 3:] = np.eye(3)
+    a[:, 3:, :3] = -inv @ k
+    a[:, 3:, 3:] = -inv @ d
+    poles = np.linalg.eigvals(a)
+    zeta = -poles.real / np.maximum(np.abs(poles), 1e-300)
+    return np.minimum(zeta, 1.0).min(axis=1)

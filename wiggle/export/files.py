@@ -218,7 +218,10 @@ def bag_samples(prepared: Prepared, k: np.ndarray, d: np.ndarray) -> BagSamples:
         # Its law damps ẋ_ref - ẋ: the reference's own motion, or the damping drags on it.
         twist, accel = reference_motion(s.t, s.position, s.orientation)
         twist[-1] = accel[-1] = 0.0  # the last message is latched: it must stand still
+    from wiggle.export.layouts import MAYR_ROS1_FACTOR_BOUNDS
+
     return BagSamples(
+        factor_bounds=MAYR_ROS1_FACTOR_BOUNDS if o.layout == "mayr" and o.ros == 1 else None,
         twist=twist,
         accel=accel,
         stamps_ns=bag_stamps_ns(s.t, o.start_time),

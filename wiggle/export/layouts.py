@@ -216,6 +216,8 @@ class BagSamples:
     accel : (N, 6) its acceleration, m/s² then rad/s², base frame; None: zero.
     damping6 : (N, 6, 6) the full D₆ (the ``wiggle`` layout sends it as its damping
         matrix); None: ``diag(damping, d_rot I)``.
+    factor_bounds : the damping factors the controller accepts (Mayr ROS 1: it clamps them),
+        sent clamped; None: as they are.
     """
 
     stamps_ns: np.ndarray
@@ -231,6 +233,7 @@ class BagSamples:
     twist: np.ndarray | None = None
     accel: np.ndarray | None = None
     damping6: np.ndarray | None = None
+    factor_bounds: tuple[float, float] | None = None
 
 
 def _central_difference(t: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -271,6 +274,13 @@ def reference_motion(
     return twist, _central_difference(t, twist)
 
 
+#: The damping factors Mayr's ROS 1 controller accepts: it clamps what it receives
+#: (ros1 3c6b616 include/cartesian_impedance_controller/cartesian_impedance_controller_ros.h
+#: l.306-307, applied on set_damping_factors, src/cartesian_impedance_controller_ros.cpp
+#: l.348-357).
+MAYR_ROS1_FACTOR_BOUNDS = (0.001, 2.0)
+
+
 def damping_factors(stiffness: np.ndarray, damping: np.ndarray) -> np.ndarray:
     """``f_i = D_ii / (2 sqrt(K_ii))``, (N, 3): Mayr's rule ``D = f 2 sqrt(K)`` gives our D."""
     kd = np.diagonal(stiffness, axis1=1, axis2=2)
@@ -286,6 +296,8 @@ def layout_messages(
     zero = np.zeros(3)
     rot = np.full(3, s.k_rot)
     factors = damping_factors(s.stiffness, s.damping) if layout.name == "mayr" else None
+    if factors is not None and s.factor_bounds is not None:
+        factors = np.clip(factors, *s.factor_bounds)  # what the controller executes
     rot_factor = s.d_rot / (2.0 * np.sqrt(s.k_rot)) if s.k_rot > 0 else 1.0
     inertia6 = six_by_six(s.inertia[None], s.j_rot)[0]
     for i, ns in enumerate(s.stamps_ns.tolist()):

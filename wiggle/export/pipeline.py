@@ -632,7 +632,10 @@ def _option_checks(
     t: np.ndarray,
     k: np.ndarray,
     k_framed: np.ndarray,
+    damping: np.ndarray,
 ) -> list[Check]:
+    """The checks an option or a target adds; ``damping`` (N, 3, 3) is the D exported (the
+    arm's with ``robot_inertia``)."""
     checks = []
     z = options.damping.damping_ratio
     if target.damping_ratio_min is not None or target.damping_ratio_max is not None:
@@ -711,17 +714,28 @@ def _option_checks(
             )
         )
     if options.ros is not None and options.layout == "mayr":
-        # Mayr's controller clamps its damping factors to [0.001, 2] (ros.h l.299-307).
-        from wiggle.export.layouts import damping_factors
+        # Mayr's ROS 1 controller clamps the damping factors it receives to [0.001, 2]
+        # (ros.h l.306-307, ros.cpp l.348-357); ROS 2's topics take any (master ros.cpp
+        # l.759-769). The bag sends what the controller executes, and says what that costs.
+        from wiggle.export.layouts import MAYR_ROS1_FACTOR_BOUNDS, damping_factors
 
-        f = damping_factors(k, options.damping.damping(k))
-        bad = (f < 0.001) | (f > 2.0)
+        f = damping_factors(k, damping)
+        lo, hi = MAYR_ROS1_FACTOR_BOUNDS
+        bad = (f < lo) | (f > hi)
+        detail = f"factors {f.min():.4g}-{f.max():.4g} (D_ii = f 2 sqrt(K_ii))"
+        if options.ros == 1 and bad.any():
+            detail += (
+                f"; ROS 1 clamps them to [{lo:g}, {hi:g}]: sent clamped, the damping ratio "
+                "the arm gets is in the sidecar (with --robot)"
+            )
         checks.append(
             Check(
-                "mayr damping factors [0.001, 2]",
-                not bad.any(),
-                f"factors {f.min():.4g}-{f.max():.4g} (D_ii = f 2 sqrt(K_ii))",
-                sample_spans(t, bad.any(axis=1)),
+                f"mayr damping factors [{lo:g}, {hi:g}]"
+                if options.ros == 1
+                else "mayr damping factors",
+                True,
+                detail,
+                sample_spans(t, bad.any(axis=1)) if options.ros == 1 else (),
             )
         )
     if target.constant_only:
@@ -943,7 +957,18 @@ def prepare(profile: Profile, options: ExportOptions) -> Prepared:
         structural_ok = checks[-1].ok
     eig = np.linalg.eigvalsh(k)
     checks.extend(bound_check(out.t, eig, b) for b in bounds)
-    checks.extend(_option_checks(options, target, offdiag, out.t, k, k_framed))
+    checks.extend(_option_checks(options, target, offdiag, out.t, k, k_framed, d_exec))
+    if options.ros == 1 and options.layout == "mayr":
+        from wiggle.export.layouts import MAYR_ROS1_FACTOR_BOUNDS, damping_factors
+
+        f = damping_factors(k, d_exec)
+        lo, hi = MAYR_ROS1_FACTOR_BOUNDS
+        if ((f < lo) | (f > hi)).any():
+            warnings.append(
+                f"Mayr's ROS 1 controller clamps damping factors to [{lo:g}, {hi:g}]: factors "
+                f"{f.min():.3g}-{f.max():.3g} are sent clamped, so D is less than designed "
+                "(the damping ratio the arm gets is in the sidecar with --robot)"
+            )
     stability = None
     executed = None
     command_filter = target.command_filter

@@ -240,7 +240,7 @@ def build_sidecar(
 
 
 def _bag_block(prepared: Prepared) -> dict[str, Any]:
-    from wiggle.export.layouts import LAYOUTS, damping_factors
+    from wiggle.export.layouts import LAYOUTS, MAYR_ROS1_FACTOR_BOUNDS, damping_factors
     from wiggle.export.rosbag import BAG_VERSION
 
     o = prepared.options
@@ -291,12 +291,43 @@ def _bag_block(prepared: Prepared) -> dict[str, Any]:
         }
     if o.layout == "mayr":
         f = damping_factors(s.stiffness, prepared.damping)
+        lo, hi = MAYR_ROS1_FACTOR_BOUNDS
         block["damping_factors"] = {
             "rule": "D_ii = f_i 2 sqrt(K_ii) (the controller's dampingRule), f_i = D_ii / (2 sqrt(K_ii))",
             "min": float(f.min()),
             "max": float(f.max()),
-            "controller_bounds": [0.001, 2.0],
+            "controller_bounds": [lo, hi] if o.ros == 1 else None,
+            "sent": "clamped to the controller's bounds (ROS 1 clamps what it receives)"
+            if o.ros == 1
+            else "as designed (ROS 2's topic takes any)",
+            "clamped_samples": int(((f < lo) | (f > hi)).any(axis=1).sum()) if o.ros == 1 else 0,
         }
+        series = prepared.damping_model.inertia_series if prepared.damping_model else None
+        if series is not None:
+            # What Mayr's law executes on this arm: its per-axis D_ii = f_i 2 sqrt(K_ii) from
+            # the factors sent (ROS 1 clamps them), on the diagonal K it applies, with the
+            # arm's own translational inertia along the path.
+            from wiggle.export.damping import least_damped_ratio
+
+            kd = np.diagonal(s.stiffness, axis1=1, axis2=2)
+            sent = np.clip(f, 0.001, 2.0) if o.ros == 1 else f
+            eye = np.eye(3)
+            zeta = least_damped_ratio(
+                np.einsum("ni,ij->nij", kd, eye),
+                np.einsum("ni,ij->nij", sent * 2.0 * np.sqrt(kd), eye),
+                np.asarray(series),
+            )
+            block["executed_damping_ratio"] = {
+                "least_damped_min": float(zeta.min()),
+                "least_damped_max": float(zeta.max()),
+                "model": "Mayr's law D = diag(f_i 2 sqrt(K_ii)) with the factors the bag sends"
+                + (" (clamped to [0.001, 2] as ROS 1 does)" if o.ros == 1 else "")
+                + " on the diagonal K it applies, and the arm's translational inertia "
+                "Lambda(q(t)) along the path (the damping block names its model): the damping "
+                "ratio of the least-damped mode of Lambda x'' + D x' + K x = 0 at each sample "
+                "(exact poles; an overdamped mode counts as 1), its range over the path; "
+                "translation only, after the filter has settled",
+            }
         block["controller_settings"] = (
             "filtering/stiffness and filtering/pose as the controller configuration beside the "
             "bag sets them (controller_config below); their shipped 0.1 closes 10 % of a "
