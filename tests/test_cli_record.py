@@ -245,7 +245,7 @@ def test_demo_runs_the_whole_pipeline(tmp_path):
         ("wiggle", "wiggle", {"clamp": True}),
         ("icube", "icube", {"clamp": True}),
         ("mayr", "mayr", {"diagonal_only": True, "ramp_in_s": 1.0}),
-        ("franka.bag", "franka", {"clamp": True, "diagonal_only": True}),
+        ("franka.bag", "franka", {"clamp": True, "diagonal_only": True, "isotropic": True}),
     ):
         fmt = "rosbag1" if name.endswith(".bag") else "rosbag2"
         result = export_profile(

@@ -215,3 +215,19 @@ def test_mayr_s_executed_damping_ratio_on_the_arm(tmp_path):
     assert stated["least_damped_min"] == pytest.approx(min(zetas), abs=1e-9)
     assert stated["least_damped_max"] == pytest.approx(max(zetas), abs=1e-9)
     assert stated["least_damped_min"] < 0.95  # a coupled design's diagonal: not critical
+
+
+def test_the_hints_count_from_the_profile_s_first_sample(tmp_path):
+    """A ramp-in ends at the profile's first K: the reach the export states is that K's
+    (20 N / 800 N/m = 25 mm), not the ramp's start (200 N/m: 100 mm); and an approach (at
+    Mayr's initial 200 N/m) before a stiff first K still gets the --ramp-in hint."""
+    src = constant_profile(tmp_path / "p.h5", 800.0 * np.eye(3), [0.5, 0.0, 0.4])
+    res = invoke(src, "-o", tmp_path / "b", "--layout", "mayr", "--ramp-in", "1", "--rate", "100")
+    assert res.exit_code == 0, res.output
+    assert "more than 25 mm from it" in " ".join(res.output.split())
+    res = invoke(
+        *(src, "-o", tmp_path / "c.bag", "--layout", "mayr", "--ros", "1", "--rate", "100"),
+        *("--from", "pose:0.4,0,0.45,1,0,0,0"),
+    )
+    assert res.exit_code == 1
+    assert "--ramp-in S ramps to the profile's first K" in " ".join(str(res.exception).split())

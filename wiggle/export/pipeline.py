@@ -554,6 +554,7 @@ class Prepared:
     damping6: np.ndarray | None = None
     approach: approach_segment.Approach | None = None
     approach_samples: int = 0
+    damping_designed: np.ndarray | None = None
 
     def in_stiffness_frame(self, a: np.ndarray) -> np.ndarray:
         """(N, 3, 3) or (N, 6, 6) base-frame matrices as written: in the stiffness frame."""
@@ -858,8 +859,10 @@ def prepare(profile: Profile, options: ExportOptions) -> Prepared:
     if options.approach_from is not None:
         s, planned = _with_approach(s, options, target, model, output_rate, path)
     elif options.format in POSE_FORMATS and s.orientation is not None:
-        first_k = s.stiffness[0]
-        reach = approach_segment.reach_before_force_n(first_k)
+        # the stiffest K before the profile's own first sample: a ramp-in ends at its K
+        first = int(np.argmax(s.source_index >= 0)) if (s.source_index >= 0).any() else 0
+        stiffest = max(s.stiffness[: first + 1], key=lambda m: np.linalg.eigvalsh(m).max())
+        reach = approach_segment.reach_before_force_n(stiffest)
         warnings.append(
             f"the first message sets the equilibrium to the first pose: more than "
             f"{approach_segment.MAX_FORCE_N:g} N if the arm stands more than {reach * 1e3:.0f} "
@@ -958,6 +961,7 @@ def prepare(profile: Profile, options: ExportOptions) -> Prepared:
     eig = np.linalg.eigvalsh(k)
     checks.extend(bound_check(out.t, eig, b) for b in bounds)
     checks.extend(_option_checks(options, target, offdiag, out.t, k, k_framed, d_exec))
+    designed = None  # the D designed, where the controller executes less (clamped factors)
     if options.ros == 1 and options.layout == "mayr":
         from wiggle.export.layouts import MAYR_ROS1_FACTOR_BOUNDS, damping_factors
 
@@ -969,6 +973,12 @@ def prepare(profile: Profile, options: ExportOptions) -> Prepared:
                 f"{f.min():.3g}-{f.max():.3g} are sent clamped, so D is less than designed "
                 "(the damping ratio the arm gets is in the sidecar with --robot)"
             )
+            if frame is None:
+                # Everything below (the checks as executed, the bag, the sidecar) on the D
+                # the controller executes: its rule on the clamped factors.
+                designed = d_exec
+                kd = np.diagonal(k, axis1=1, axis2=2)
+                d_exec = np.einsum("ni,ij->nij", np.clip(f, lo, hi) * 2.0 * np.sqrt(kd), np.eye(3))
     stability = None
     executed = None
     command_filter = target.command_filter
@@ -1006,7 +1016,9 @@ def prepare(profile: Profile, options: ExportOptions) -> Prepared:
                 and k_init is not None
                 and not options.ramp_in_s
                 and check.spans
-                and check.spans[0].start_s <= out.t[0] + 1e-9
+                # the profile's first sample (after an approach, which holds the initial K)
+                and check.spans[0].start_s
+                <= out.t[0 if planned is None else approach_count(planned, output_rate)] + 1e-9
             ):
                 check = replace(
                     check,
@@ -1055,10 +1067,14 @@ def prepare(profile: Profile, options: ExportOptions) -> Prepared:
         damping_model=model,
         damping6=d6,
         approach=planned,
-        approach_samples=0
-        if planned is None
-        else int(np.ceil(planned.duration_s * output_rate - 1e-9)),
+        approach_samples=0 if planned is None else approach_count(planned, output_rate),
+        damping_designed=designed,
     )
+
+
+def approach_count(planned: approach_segment.Approach, rate_hz: float) -> int:
+    """How many samples the approach takes at ``rate_hz``."""
+    return max(1, math.ceil(planned.duration_s * rate_hz - 1e-9))
 
 
 def _with_approach(
@@ -1101,7 +1117,7 @@ def _with_approach(
         mass = float(np.linalg.eigvalsh(np.asarray(model.inertia, dtype=float)).max())
     d_max = float(np.linalg.eigvalsh(d).max())
     planned = approach_segment.plan(start, s.position[0], s.orientation[0], d_max, mass, k_app)
-    n = max(1, math.ceil(planned.duration_s * rate_hz - 1e-9))
+    n = approach_count(planned, rate_hz)
     u = np.arange(n) / n
     pos, quat = approach_segment.poses(start, s.position[0], s.orientation[0], u)
     t = s.t[0] - (n - np.arange(n)) / rate_hz

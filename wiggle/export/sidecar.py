@@ -290,12 +290,16 @@ def _bag_block(prepared: Prepared) -> dict[str, Any]:
             "accepted_with_isotropic": o.isotropic,
         }
     if o.layout == "mayr":
-        f = damping_factors(s.stiffness, prepared.damping)
+        designed = (
+            prepared.damping if prepared.damping_designed is None else prepared.damping_designed
+        )
+        f = damping_factors(s.stiffness, designed)
         lo, hi = MAYR_ROS1_FACTOR_BOUNDS
         block["damping_factors"] = {
             "rule": "D_ii = f_i 2 sqrt(K_ii) (the controller's dampingRule), f_i = D_ii / (2 sqrt(K_ii))",
             "min": float(f.min()),
             "max": float(f.max()),
+            "of": "the D designed (damping block); the bag sends what the controller executes",
             "controller_bounds": [lo, hi] if o.ros == 1 else None,
             "sent": "clamped to the controller's bounds (ROS 1 clamps what it receives)"
             if o.ros == 1
