@@ -345,7 +345,7 @@ class _SceneWriter:
         try:
             notes = {} if config.trials else {scene.ACCURACY_NOTE: NO_TRIALS_NOTE}
             key = scene.key_text(config.view, config.force_scale_m_per_n)
-            scene.log_static(rr, self.rec, None, config.view, key, notes)
+            scene.log_static(rr, self.rec, config.view, key, notes)
             arm = None
             if config.robot is not None:
                 from wiggle.robot.model import load_arm

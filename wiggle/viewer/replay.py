@@ -114,7 +114,7 @@ def view_files(
     with recording(
         rec, sink, force, inputs=paths, blueprint=bp, on_url=on_url, keep_serving=keep_serving
     ):
-        scene.log_static(rr, rec, None, geometry, key, notes)
+        scene.log_static(rr, rec, geometry, key, notes)
         for k, item in enumerate(loaded):
             root = item.path.stem if len(loaded) > 1 else ""
             arm = arms[k] if arms else None

@@ -388,20 +388,17 @@ def key_text(
 def log_static(
     rr: ModuleType,
     rec: Any,
-    trajectory: np.ndarray | None,
     geometry: ViewGeometry,
     key: str,
     notes: dict[str, str] | None = None,
 ) -> None:
-    """Conventions, the axes, the series' styles, the key and any notes, and the whole
-    trajectory, once."""
+    """Conventions, the axes, the key and any notes, once (each file's trajectory and
+    series styles are its drawer's: :class:`wiggle.viewer.screen.ScreenWriter`)."""
     rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     log_axes(rr, rec, geometry)
     rec.log(KEY, rr.TextDocument(key, media_type="text/markdown"), static=True)
     for path, text in (notes or {}).items():
         rec.log(path, rr.TextDocument(text, media_type="text/markdown"), static=True)
-    if trajectory is not None and len(trajectory) > 1:
-        log_trajectory(rr, rec, trajectory, geometry)
 
 
 def log_trajectory(

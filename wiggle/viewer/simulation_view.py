@@ -76,7 +76,7 @@ def view_simulation(
     )
     bp = scene.blueprint(rr, geometry, plots=False)
     with recording(rec, sink, force, blueprint=bp, on_url=on_url, keep_serving=keep_serving):
-        scene.log_static(rr, rec, None, geometry, key)
+        scene.log_static(rr, rec, geometry, key)
         rec.log(
             "world/tool_path",
             rr.LineStrips3D(
